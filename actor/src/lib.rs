@@ -1,0 +1,1 @@
+//! Actor process: steps batched envs, publishes trajectories and demos over Zenoh

@@ -1,0 +1,1 @@
+//! Deploy runtime and telemetry: 50 Hz control loop, robot interface, live subscription, MCAP

@@ -1,0 +1,1 @@
+//! PPO learner and BC distiller processes: ingest over Zenoh, train, broadcast weights

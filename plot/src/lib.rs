@@ -1,0 +1,1 @@
+//! Small PNG drawing and plotting: top-down scenes, curves, bar charts

@@ -1,0 +1,109 @@
+//! The Zenoh key space. Every key lpnav publishes or subscribes to is built
+//! here; nobody formats keys by hand.
+//!
+//! | key | what |
+//! |---|---|
+//! | `lpnav/<run>/traj/<actor>` | [`TrajectoryChunk`](crate::messages::TrajectoryChunk) |
+//! | `lpnav/<run>/demo/<actor>` | [`DemoChunk`](crate::messages::DemoChunk) |
+//! | `lpnav/<run>/weights/<policy>` | [`WeightsUpdate`](crate::messages::WeightsUpdate) (also a queryable for late joiners) |
+//! | `lpnav/<run>/stats/<actor>` | [`EpisodeStats`](crate::messages::EpisodeStats) |
+//! | `lpnav/<run>/hello/<actor>` | [`ActorHello`](crate::messages::ActorHello) |
+//! | `lpnav/<run>/alive/<actor>` | liveliness token of a live actor |
+//! | `lpnav/<source>/telemetry/<stream>` | [`Telemetry`](crate::messages::Telemetry) |
+//! | `lpnav/<source>/goal` | [`NavGoal`](crate::messages::NavGoal) |
+//!
+//! A training run's actors publish telemetry with `<source>` = the run id and
+//! `<stream>` = the actor (and env) id, so `lpnav/*/telemetry/**` sees robots
+//! and training alike.
+use crate::error::KeyError;
+
+pub const ROOT: &str = "lpnav";
+
+/// Checks one key segment: non-empty, and none of Zenoh's special characters.
+pub fn segment<'a>(what: &'static str, value: &'a str) -> Result<&'a str, KeyError> {
+    if value.is_empty() {
+        return Err(KeyError::Empty { what });
+    }
+    if let Some(ch) = value.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
+        return Err(KeyError::BadChar { what, value: value.into(), ch });
+    }
+    Ok(value)
+}
+
+/// Keys of one run (or one telemetry source: same top-level segment).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Keys {
+    run: String,
+}
+
+impl Keys {
+    pub fn new(run: &str) -> Result<Self, KeyError> {
+        Ok(Self { run: segment("run id", run)?.to_string() })
+    }
+    pub fn run(&self) -> &str {
+        &self.run
+    }
+    fn key(&self, kind: &str, leaf: &str) -> String {
+        format!("{ROOT}/{}/{kind}/{leaf}", self.run)
+    }
+    /// Keys take ids validated at construction of the actor/policy id, so
+    /// these are infallible; ids are checked with [`segment`].
+    pub fn traj(&self, actor: &str) -> String {
+        self.key("traj", actor)
+    }
+    pub fn traj_all(&self) -> String {
+        self.key("traj", "*")
+    }
+    pub fn demo(&self, actor: &str) -> String {
+        self.key("demo", actor)
+    }
+    pub fn demo_all(&self) -> String {
+        self.key("demo", "*")
+    }
+    pub fn weights(&self, policy: &str) -> String {
+        self.key("weights", policy)
+    }
+    pub fn weights_all(&self) -> String {
+        self.key("weights", "*")
+    }
+    pub fn stats(&self, actor: &str) -> String {
+        self.key("stats", actor)
+    }
+    pub fn stats_all(&self) -> String {
+        self.key("stats", "*")
+    }
+    pub fn hello(&self, actor: &str) -> String {
+        self.key("hello", actor)
+    }
+    pub fn hello_all(&self) -> String {
+        self.key("hello", "*")
+    }
+    pub fn alive(&self, actor: &str) -> String {
+        self.key("alive", actor)
+    }
+    pub fn alive_all(&self) -> String {
+        self.key("alive", "*")
+    }
+    /// `lpnav/<source>/telemetry/<stream>`
+    pub fn telemetry(&self, stream: &str) -> String {
+        self.key("telemetry", stream)
+    }
+    /// Every telemetry stream of this source.
+    pub fn telemetry_all(&self) -> String {
+        self.key("telemetry", "**")
+    }
+    /// `lpnav/<source>/goal`: where a deployed robot takes its goals.
+    pub fn goal(&self) -> String {
+        format!("{ROOT}/{}/goal", self.run)
+    }
+}
+
+/// Every telemetry stream of every source.
+pub fn telemetry_everywhere() -> String {
+    format!("{ROOT}/*/telemetry/**")
+}
+
+/// The last segment of a key (the actor id of `lpnav/<run>/traj/<actor>`).
+pub fn leaf(key: &str) -> &str {
+    key.rsplit('/').next().unwrap_or(key)
+}

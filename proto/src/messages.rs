@@ -1,0 +1,342 @@
+//! The message kinds of the mission. Shapes use T = steps, N = envs.
+use crate::array::F32Array;
+use crate::envelope::{MessageKind, WireMessage};
+use crate::error::ValidationError;
+use serde::{Deserialize, Serialize};
+
+/// Zones per ToF group (8x8) and groups (front, left, right).
+pub const RAY_ZONES: usize = 64;
+pub const RAY_GROUPS: usize = 3;
+
+/// One actor's rollout of `num_steps` steps over `num_envs` envs, columnar.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryChunk {
+    pub actor_id: String,
+    /// Version of the weights that produced the actions (for policy lag).
+    pub policy_version: u64,
+    pub num_envs: u32,
+    pub num_steps: u32,
+    /// Actor observation, [T, N, obs_dim], raw (unnormalised).
+    pub obs: F32Array,
+    /// Asymmetric critic observation, [T, N, critic_dim], raw.
+    pub critic_obs: F32Array,
+    /// Sampled actions, [T, N, act_dim].
+    pub actions: F32Array,
+    /// Behaviour log-probabilities of `actions`, [T, N].
+    pub log_probs: F32Array,
+    /// Behaviour Gaussian means, [T, N, act_dim] (for the KL diagnostics).
+    pub action_mean: F32Array,
+    /// Behaviour standard deviations, [act_dim] (state-independent).
+    pub action_std: F32Array,
+    /// Behaviour critic values, [T, N].
+    pub values: F32Array,
+    /// Total weighted reward, [T, N].
+    pub rewards: F32Array,
+    /// 1 where the episode ended after this step (termination or time-out), [T, N].
+    pub dones: F32Array,
+    /// 1 where the episode ended by time-out only, [T, N]: PPO bootstraps these.
+    pub timeouts: F32Array,
+    /// Critic observation of the state each time-out ended in, [K, critic_dim],
+    /// one row per nonzero entry of `timeouts` in row-major (t, n) order.
+    pub timeout_critic_obs: F32Array,
+    /// Critic observation after the last step, [N, critic_dim], for bootstrapping.
+    pub last_critic_obs: F32Array,
+}
+
+impl TrajectoryChunk {
+    /// Observation, critic and action widths implied by the shapes.
+    pub fn dims(&self) -> (usize, usize, usize) {
+        let last = |a: &F32Array| a.shape.last().copied().unwrap_or(0) as usize;
+        (last(&self.obs), last(&self.critic_obs), last(&self.actions))
+    }
+}
+
+impl WireMessage for TrajectoryChunk {
+    const KIND: MessageKind = MessageKind::Trajectory;
+    fn validate(&self) -> Result<(), ValidationError> {
+        let (t, n) = (self.num_steps, self.num_envs);
+        let (o, c, a) = self.dims();
+        let (o, c, a) = (o as u32, c as u32, a as u32);
+        self.obs.check_shape("obs", &[t, n, o])?;
+        self.critic_obs.check_shape("critic_obs", &[t, n, c])?;
+        self.actions.check_shape("actions", &[t, n, a])?;
+        self.action_mean.check_shape("action_mean", &[t, n, a])?;
+        self.action_std.check_shape("action_std", &[a])?;
+        for (name, arr) in [
+            ("log_probs", &self.log_probs),
+            ("values", &self.values),
+            ("rewards", &self.rewards),
+            ("dones", &self.dones),
+            ("timeouts", &self.timeouts),
+        ] {
+            arr.check_shape(name, &[t, n])?;
+        }
+        let k = self.timeouts.data.iter().filter(|&&v| v != 0.0).count() as u32;
+        self.timeout_critic_obs.check_shape("timeout_critic_obs", &[k, c])?;
+        self.last_critic_obs.check_shape("last_critic_obs", &[n, c])?;
+        if let Some(i) = self.timeouts.data.iter().zip(&self.dones.data).position(|(&to, &d)| to != 0.0 && d == 0.0) {
+            return Err(ValidationError::Inconsistent {
+                field: "timeouts",
+                reason: format!("time-out at flat index {i} without a matching done"),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Teacher demonstrations for the planner: N recurrent sequences of T steps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoChunk {
+    pub actor_id: String,
+    pub backbone_version: u64,
+    /// Version of the student planner that drove (DAgger-style); 0 = teacher only.
+    pub planner_version: u64,
+    pub num_envs: u32,
+    pub num_steps: u32,
+    /// Planner observation o_lp, [T, N, obs_dim].
+    pub obs: F32Array,
+    /// Teacher labels, [T, N, label_dim]: dpsi* (and v_x for dead reckoning).
+    pub labels: F32Array,
+    /// 1 where the step is a real, labelled sample; 0 = padding, [T, N].
+    pub masks: F32Array,
+    /// 1 where a new episode starts at this step (GRU state resets), [T, N].
+    pub episode_starts: F32Array,
+    /// 1 where the student, not the teacher, drove this step, [T, N].
+    pub student_drove: F32Array,
+}
+
+impl WireMessage for DemoChunk {
+    const KIND: MessageKind = MessageKind::Demo;
+    fn validate(&self) -> Result<(), ValidationError> {
+        let (t, n) = (self.num_steps, self.num_envs);
+        let last = |a: &F32Array| a.shape.last().copied().unwrap_or(0);
+        self.obs.check_shape("obs", &[t, n, last(&self.obs)])?;
+        self.labels.check_shape("labels", &[t, n, last(&self.labels)])?;
+        for (name, arr) in
+            [("masks", &self.masks), ("episode_starts", &self.episode_starts), ("student_drove", &self.student_drove)]
+        {
+            arr.check_shape(name, &[t, n])?;
+        }
+        Ok(())
+    }
+}
+
+/// One named tensor of a weights update.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NamedTensor {
+    pub name: String,
+    pub value: F32Array,
+}
+
+/// Versioned weights of one policy (backbone, planner) with their
+/// observation normaliser, broadcast by a learner.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WeightsUpdate {
+    /// `backbone`, `planner-dr`, `planner-odom`, ...
+    pub policy: String,
+    pub version: u64,
+    /// Fingerprint of the observation layout the weights expect; a runtime
+    /// with another layout refuses them.
+    pub obs_layout: String,
+    pub tensors: Vec<NamedTensor>,
+    /// CRC32 over every tensor's name, shape and data.
+    pub checksum: u32,
+}
+
+impl WeightsUpdate {
+    /// Builds an update and stamps its checksum.
+    pub fn new(policy: &str, version: u64, obs_layout: &str, tensors: Vec<NamedTensor>) -> Self {
+        let checksum = Self::compute_checksum(&tensors);
+        Self { policy: policy.into(), version, obs_layout: obs_layout.into(), tensors, checksum }
+    }
+    pub fn compute_checksum(tensors: &[NamedTensor]) -> u32 {
+        let mut h = crc32fast::Hasher::new();
+        for t in tensors {
+            h.update(t.name.as_bytes());
+            for d in &t.value.shape {
+                h.update(&d.to_le_bytes());
+            }
+            for v in &t.value.data {
+                h.update(&v.to_le_bytes());
+            }
+        }
+        h.finalize()
+    }
+    pub fn tensor(&self, name: &str) -> Option<&F32Array> {
+        self.tensors.iter().find(|t| t.name == name).map(|t| &t.value)
+    }
+}
+
+impl WireMessage for WeightsUpdate {
+    const KIND: MessageKind = MessageKind::Weights;
+    fn validate(&self) -> Result<(), ValidationError> {
+        for t in &self.tensors {
+            t.value.check("tensors")?;
+        }
+        let computed = Self::compute_checksum(&self.tensors);
+        if computed != self.checksum {
+            return Err(ValidationError::Checksum { declared: self.checksum, computed });
+        }
+        Ok(())
+    }
+}
+
+/// Why an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum EpisodeEnd {
+    TimeOut,
+    Fall,
+    HardCollision,
+    GoalReached,
+    /// Still running when the actor stopped.
+    Unfinished,
+}
+
+/// Summary of one finished episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    pub length_steps: u32,
+    pub total_reward: f32,
+    pub end: EpisodeEnd,
+    /// Per-term reward sums, names as in the reward config.
+    pub reward_terms: Vec<(String, f32)>,
+}
+
+/// Episodes an actor finished since its last report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeStats {
+    pub actor_id: String,
+    pub policy_version: u64,
+    /// Env steps the actor has taken in total.
+    pub env_steps: u64,
+    pub episodes: Vec<EpisodeSummary>,
+    /// Curriculum state name/level as the actor sees it.
+    pub curriculum: Vec<(String, f32)>,
+}
+
+impl WireMessage for EpisodeStats {
+    const KIND: MessageKind = MessageKind::EpisodeStats;
+    fn validate(&self) -> Result<(), ValidationError> {
+        if let Some(e) = self.episodes.iter().find(|e| !e.total_reward.is_finite()) {
+            return Err(ValidationError::NonFinite { field: "episodes.total_reward", index: 0, value: e.total_reward });
+        }
+        Ok(())
+    }
+}
+
+/// An actor announcing itself (also carried by its liveliness token's key).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActorHello {
+    pub actor_id: String,
+    pub host: String,
+    pub pid: u32,
+    pub num_envs: u32,
+    pub obs_layout: String,
+    /// The actor's resolved config, TOML.
+    pub config_toml: String,
+}
+
+impl WireMessage for ActorHello {
+    const KIND: MessageKind = MessageKind::ActorHello;
+}
+
+/// A (heading error, speed) command, dpsi in radians, v in m/s.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Command {
+    pub dpsi: f32,
+    pub speed: f32,
+}
+
+/// State of the command-side safety filter at one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct FilterState {
+    /// The filter lowered the forward speed this step.
+    pub braking: bool,
+    /// The filter damped the yaw command this step.
+    pub yaw_damped: bool,
+    /// Speed cap from the front rays' stopping time, m/s.
+    pub speed_cap: f32,
+    /// Nearest front return, m.
+    pub front_clearance: f32,
+}
+
+/// One control step of a robot (real, simulated or a training actor's env).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Telemetry {
+    /// Robot/sim time since the run started, seconds.
+    pub time_s: f64,
+    pub step: u64,
+    /// Base position (world), m.
+    pub base_pos: [f32; 3],
+    /// Base orientation quaternion (w, x, y, z).
+    pub base_quat: [f32; 4],
+    /// Base linear velocity, body frame, m/s.
+    pub base_lin_vel: [f32; 3],
+    /// Base angular velocity, body frame, rad/s.
+    pub base_ang_vel: [f32; 3],
+    pub yaw: f32,
+    /// Command as produced by the goal controller (R1/teacher), before the planner.
+    pub cmd_goal: Command,
+    /// After the local planner overwrote the heading.
+    pub cmd_planner: Command,
+    /// After the safety filter: what the backbone received.
+    pub cmd_filtered: Command,
+    pub filter: FilterState,
+    /// Normalised ToF returns, 3 x 64 (front, left, right; row-major 8x8), 1 = no return.
+    pub rays: Vec<f32>,
+    /// Goal offset in the body frame, m.
+    pub goal_body: [f32; 2],
+    /// Goal in the world frame, m (NaN-free; zeros on a real robot without odometry).
+    pub goal_world: [f32; 2],
+    /// Body or foot touches an obstacle (below hard-collision level).
+    pub contact_brush: bool,
+    /// Termination-level collision.
+    pub hard_collision: bool,
+    /// Left/right foot in contact with the ground.
+    pub foot_contacts: [bool; 2],
+    pub backbone_version: u64,
+    pub planner_version: u64,
+    /// Time the control step's computation took, microseconds.
+    pub loop_compute_us: f32,
+    /// Period since the previous step started, microseconds (jitter = deviation from 20000).
+    pub loop_period_us: f32,
+    /// Free-form mode string: "walk", "damping", "stopped (stale command)", ...
+    pub mode: String,
+}
+
+impl WireMessage for Telemetry {
+    const KIND: MessageKind = MessageKind::Telemetry;
+    fn validate(&self) -> Result<(), ValidationError> {
+        if self.rays.len() != RAY_GROUPS * RAY_ZONES {
+            return Err(ValidationError::ShapeMismatch {
+                field: "rays",
+                shape: vec![RAY_GROUPS as u32, RAY_ZONES as u32],
+                expected: RAY_GROUPS * RAY_ZONES,
+                found: self.rays.len(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A staged body-frame target and commanded speed for a deployed robot.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NavGoal {
+    /// Target offset in the robot's body frame when sent, m.
+    pub goal_body: [f32; 2],
+    /// Commanded speed, m/s.
+    pub speed: f32,
+    /// Sender clock, ns; the runtime stops the robot when commands go stale.
+    pub stamp_ns: u64,
+}
+
+impl WireMessage for NavGoal {
+    const KIND: MessageKind = MessageKind::NavGoal;
+    fn validate(&self) -> Result<(), ValidationError> {
+        let vals = [self.goal_body[0], self.goal_body[1], self.speed];
+        if let Some((index, &value)) = vals.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(ValidationError::NonFinite { field: "nav_goal", index, value });
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,1 @@
+//! Training-time teachers: occupancy grid, A-star, waypoint teacher, route-shaping gate

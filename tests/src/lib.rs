@@ -1,0 +1,1 @@
+//! Integration tests that drive real processes, Zenoh sessions, MuJoCo and libtorch

@@ -238,6 +238,10 @@ impl Model {
         jnt_type, jnt_type_mut, jnt_type, njnt, 1, i32);
     model_array!(/// Joint limits, 2 per joint.
         jnt_range, jnt_range_mut, jnt_range, njnt, 2, f64);
+    model_array!(/// Actuator force limits declared on each joint, 2 per joint.
+        jnt_actfrcrange, jnt_actfrcrange_mut, jnt_actfrcrange, njnt, 2, f64);
+    model_array!(/// Mass per body.
+        body_mass, body_mass_mut, body_mass, nbody, 1, f64);
     model_array!(/// Armature per dof.
         dof_armature, dof_armature_mut, dof_armature, nv, 1, f64);
     model_array!(/// Damping per dof.

@@ -1,1 +1,3 @@
-//! The G1 world: batched MuJoCo envs, ToF raycasts, commands, safety filter, rewards, metrics, proxy body
+//! The G1 world every actor steps.
+pub mod robot;
+pub mod scene;

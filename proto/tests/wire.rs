@@ -1,0 +1,283 @@
+//! Round trips for every message kind and one test per decode error class.
+use lpnav_proto::envelope::{self, decode, decode_any, encode, peek, AnyMessage};
+use lpnav_proto::keys::{self, Keys};
+use lpnav_proto::messages::*;
+use lpnav_proto::{DecodeError, F32Array, Header, KeyError, MessageKind, ValidationError, SCHEMA_VERSION};
+use proptest::prelude::*;
+
+fn arr(shape: &[u32], seed: f32) -> F32Array {
+    let n: usize = shape.iter().map(|&d| d as usize).product();
+    F32Array::new(shape.to_vec(), (0..n).map(|i| seed + i as f32 * 0.5).collect())
+}
+
+fn trajectory(t: u32, n: u32, o: u32, c: u32, a: u32, seed: f32) -> TrajectoryChunk {
+    let mut dones = F32Array::zeros(&[t, n]);
+    let mut timeouts = F32Array::zeros(&[t, n]);
+    if t * n > 1 {
+        dones.data[0] = 1.0;
+        dones.data[1] = 1.0;
+        timeouts.data[1] = 1.0;
+    }
+    let k = timeouts.data.iter().filter(|&&v| v != 0.0).count() as u32;
+    TrajectoryChunk {
+        actor_id: "actor-1".into(),
+        policy_version: 42,
+        num_envs: n,
+        num_steps: t,
+        obs: arr(&[t, n, o], seed),
+        critic_obs: arr(&[t, n, c], seed + 1.0),
+        actions: arr(&[t, n, a], -seed),
+        log_probs: arr(&[t, n], -1.0),
+        action_mean: arr(&[t, n, a], 0.1),
+        action_std: arr(&[a], 1.0),
+        values: arr(&[t, n], 2.0),
+        rewards: arr(&[t, n], 0.3),
+        dones,
+        timeouts,
+        timeout_critic_obs: arr(&[k, c], 9.0),
+        last_critic_obs: arr(&[n, c], 7.0),
+    }
+}
+
+fn telemetry(seed: f32) -> Telemetry {
+    Telemetry {
+        time_s: seed as f64 * 0.02,
+        step: 17,
+        base_pos: [seed, 2.0, 0.78],
+        base_quat: [1.0, 0.0, 0.0, 0.0],
+        base_lin_vel: [1.0, 0.1, 0.0],
+        base_ang_vel: [0.0, 0.0, 0.3],
+        yaw: 0.25,
+        cmd_goal: Command { dpsi: 0.5, speed: 1.0 },
+        cmd_planner: Command { dpsi: 0.7, speed: 1.0 },
+        cmd_filtered: Command { dpsi: 0.6, speed: 0.8 },
+        filter: FilterState { braking: true, yaw_damped: false, speed_cap: 0.8, front_clearance: 1.2 },
+        rays: (0..192).map(|i| (i % 7) as f32 / 7.0).collect(),
+        goal_body: [3.0, -1.0],
+        goal_world: [5.0, 1.0],
+        contact_brush: false,
+        hard_collision: false,
+        foot_contacts: [true, false],
+        backbone_version: 3,
+        planner_version: 2,
+        loop_compute_us: 850.0,
+        loop_period_us: 20010.0,
+        mode: "walk".into(),
+    }
+}
+
+fn header() -> Header {
+    Header::new("run-a", "actor-1", 5)
+}
+
+fn roundtrip<M: lpnav_proto::WireMessage + PartialEq + std::fmt::Debug + Clone>(m: &M) {
+    let h = header();
+    let bytes = encode(&h, m).expect("encode");
+    let back = decode::<M>(&bytes).expect("decode");
+    assert_eq!(&back.message, m);
+    assert_eq!(back.header, h);
+    let (kind, h2, _) = peek(&bytes).unwrap();
+    assert_eq!(kind, M::KIND);
+    assert_eq!(h2, h);
+    decode_any(&bytes).expect("decode_any");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn trajectory_roundtrips(t in 1u32..6, n in 1u32..5, o in 1u32..9, c in 1u32..9, a in 1u32..4, seed in -100f32..100.0) {
+        roundtrip(&trajectory(t, n, o, c, a, seed));
+    }
+
+    #[test]
+    fn demo_roundtrips(t in 1u32..6, n in 1u32..5, d in 1u32..12, l in 1u32..3, seed in -10f32..10.0) {
+        roundtrip(&DemoChunk {
+            actor_id: "a".into(), backbone_version: 1, planner_version: 0, num_envs: n, num_steps: t,
+            obs: arr(&[t, n, d], seed), labels: arr(&[t, n, l], seed), masks: arr(&[t, n], 1.0),
+            episode_starts: F32Array::zeros(&[t, n]), student_drove: F32Array::zeros(&[t, n]),
+        });
+    }
+
+    #[test]
+    fn weights_roundtrip(sizes in proptest::collection::vec(1u32..50, 1..5), version in any::<u64>(), seed in -5f32..5.0) {
+        let tensors = sizes.iter().enumerate().map(|(i, &s)| NamedTensor { name: format!("layer{i}.weight"), value: arr(&[s, 2], seed) }).collect();
+        roundtrip(&WeightsUpdate::new("backbone", version, "obs-v1", tensors));
+    }
+
+    #[test]
+    fn stats_roundtrip(lens in proptest::collection::vec(1u32..1000, 0..8), steps in any::<u64>()) {
+        roundtrip(&EpisodeStats {
+            actor_id: "a".into(), policy_version: 3, env_steps: steps,
+            episodes: lens.iter().map(|&l| EpisodeSummary { length_steps: l, total_reward: l as f32 * 0.1, end: EpisodeEnd::TimeOut,
+                reward_terms: vec![("track_goal_velocity".into(), 1.5)] }).collect(),
+            curriculum: vec![("v_max".into(), 1.5)],
+        });
+    }
+
+    #[test]
+    fn telemetry_roundtrips(seed in -50f32..50.0) {
+        roundtrip(&telemetry(seed));
+    }
+
+    #[test]
+    fn hello_and_goal_roundtrip(pid in any::<u32>(), x in -10f32..10.0, y in -10f32..10.0, v in 0f32..3.0) {
+        roundtrip(&ActorHello { actor_id: "a".into(), host: "h".into(), pid, num_envs: 8, obs_layout: "x".into(), config_toml: "a = 1".into() });
+        roundtrip(&NavGoal { goal_body: [x, y], speed: v, stamp_ns: 9 });
+    }
+
+    /// Arbitrary bytes never panic the decoder.
+    #[test]
+    fn garbage_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+        let _ = decode_any(&bytes);
+        let mut framed = b"LPNV".to_vec();
+        framed.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
+        framed.extend_from_slice(&bytes);
+        let _ = decode_any(&framed);
+    }
+}
+
+fn goal_bytes() -> Vec<u8> {
+    encode(&header(), &NavGoal { goal_body: [1.0, 2.0], speed: 1.0, stamp_ns: 1 }).unwrap()
+}
+
+#[test]
+fn truncated_message() {
+    let b = goal_bytes();
+    for cut in [0, 3, 6, 10, b.len() - 1] {
+        let err = decode::<NavGoal>(&b[..cut]).unwrap_err();
+        assert!(matches!(err, DecodeError::Truncated { .. }), "cut {cut}: {err}");
+        assert!(err.to_string().contains("truncated"));
+    }
+}
+
+#[test]
+fn oversized_message() {
+    let big = vec![0u8; lpnav_proto::MAX_MESSAGE_BYTES + 1];
+    let err = decode_any(&big).unwrap_err();
+    assert!(matches!(err, DecodeError::Oversized { .. }), "{err}");
+}
+
+#[test]
+fn wrong_magic() {
+    let mut b = goal_bytes();
+    b[0] = b'X';
+    let err = decode::<NavGoal>(&b).unwrap_err();
+    assert!(matches!(err, DecodeError::BadMagic { .. }));
+    assert!(err.to_string().contains("not an lpnav message"));
+}
+
+#[test]
+fn wrong_version() {
+    let mut b = goal_bytes();
+    b[4..6].copy_from_slice(&(SCHEMA_VERSION + 1).to_le_bytes());
+    let err = decode::<NavGoal>(&b).unwrap_err();
+    match &err {
+        DecodeError::VersionMismatch { peer, ours } => assert_eq!((*peer, *ours), (SCHEMA_VERSION + 1, SCHEMA_VERSION)),
+        other => panic!("{other}"),
+    }
+    assert!(err.to_string().contains("schema version"));
+}
+
+#[test]
+fn unknown_kind() {
+    let mut b = goal_bytes();
+    b[6] = 200;
+    assert!(matches!(decode_any(&b).unwrap_err(), DecodeError::UnknownKind(200)));
+}
+
+#[test]
+fn wrong_kind() {
+    let err = decode::<Telemetry>(&goal_bytes()).unwrap_err();
+    assert!(matches!(err, DecodeError::WrongKind { expected: MessageKind::Telemetry, found: MessageKind::NavGoal }), "{err}");
+}
+
+#[test]
+fn malformed_body() {
+    // A Telemetry prefix on a NavGoal body: the body does not parse.
+    let mut b = goal_bytes();
+    b[6] = MessageKind::Telemetry as u8;
+    let err = decode_any(&b).unwrap_err();
+    assert!(matches!(err, DecodeError::Malformed { .. } | DecodeError::Truncated { .. }), "{err}");
+}
+
+#[test]
+fn trailing_bytes() {
+    let mut b = goal_bytes();
+    b.extend_from_slice(&[1, 2, 3]);
+    let err = decode::<NavGoal>(&b).unwrap_err();
+    assert!(matches!(err, DecodeError::TrailingBytes { extra: 3, .. }), "{err}");
+}
+
+#[test]
+fn nan_in_a_batch_is_refused_on_both_sides() {
+    let mut t = trajectory(2, 2, 3, 4, 2, 0.0);
+    t.rewards.data[3] = f32::NAN;
+    let err = encode(&header(), &t).unwrap_err().to_string();
+    assert!(err.contains("rewards") && err.contains("index 3"), "{err}");
+    // A peer that skipped validation: the decoder still catches it.
+    let good = encode(&header(), &trajectory(2, 2, 3, 4, 2, 0.0)).unwrap();
+    let needle: Vec<u8> = 0.3f32.to_le_bytes().to_vec();
+    let mut bad = good.clone();
+    let pos = bad.windows(4).rposition(|w| w == needle.as_slice()).unwrap();
+    bad[pos..pos + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    match decode::<TrajectoryChunk>(&bad).unwrap_err() {
+        DecodeError::Invalid { source: ValidationError::NonFinite { .. }, .. } => {}
+        other => panic!("{other}"),
+    }
+}
+
+#[test]
+fn shape_mismatch_is_named() {
+    let mut t = trajectory(2, 2, 3, 4, 2, 0.0);
+    t.obs.data.pop();
+    let err = encode(&header(), &t).unwrap_err().to_string();
+    assert!(err.contains("`obs`"), "{err}");
+}
+
+#[test]
+fn weights_checksum_is_checked() {
+    let w = WeightsUpdate::new("backbone", 1, "x", vec![NamedTensor { name: "w".into(), value: arr(&[4], 1.0) }]);
+    let mut bytes = encode(&header(), &w).unwrap();
+    let needle = 2.5f32.to_le_bytes();
+    let pos = bytes.windows(4).position(|x| x == needle).unwrap();
+    bytes[pos..pos + 4].copy_from_slice(&3.5f32.to_le_bytes());
+    match decode::<WeightsUpdate>(&bytes).unwrap_err() {
+        DecodeError::Invalid { source: ValidationError::Checksum { .. }, .. } => {}
+        other => panic!("{other}"),
+    }
+}
+
+#[test]
+fn telemetry_needs_192_rays() {
+    let mut t = telemetry(0.0);
+    t.rays.truncate(64);
+    assert!(encode(&header(), &t).unwrap_err().to_string().contains("rays"));
+}
+
+#[test]
+fn keys_are_built_in_one_place() {
+    let k = Keys::new("run-7").unwrap();
+    assert_eq!(k.traj("actor-0"), "lpnav/run-7/traj/actor-0");
+    assert_eq!(k.traj_all(), "lpnav/run-7/traj/*");
+    assert_eq!(k.weights("backbone"), "lpnav/run-7/weights/backbone");
+    assert_eq!(k.telemetry("actor-0.env3"), "lpnav/run-7/telemetry/actor-0.env3");
+    assert_eq!(k.telemetry_all(), "lpnav/run-7/telemetry/**");
+    assert_eq!(k.alive("a"), "lpnav/run-7/alive/a");
+    assert_eq!(keys::telemetry_everywhere(), "lpnav/*/telemetry/**");
+    assert_eq!(keys::leaf("lpnav/run-7/traj/actor-0"), "actor-0");
+    assert!(matches!(Keys::new(""), Err(KeyError::Empty { .. })));
+    assert!(matches!(Keys::new("a/b"), Err(KeyError::BadChar { ch: '/', .. })));
+    assert!(matches!(keys::segment("actor", "x*"), Err(KeyError::BadChar { ch: '*', .. })));
+}
+
+#[test]
+fn any_message_dispatches_by_kind() {
+    let b = encode(&header(), &telemetry(1.0)).unwrap();
+    match decode_any(&b).unwrap().message {
+        AnyMessage::Telemetry(t) => assert_eq!(t.step, 17),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(MessageKind::from_tag(MessageKind::Weights as u8), Some(MessageKind::Weights));
+    assert_eq!(envelope::MessageKind::ALL.len(), 7);
+}

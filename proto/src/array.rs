@@ -18,9 +18,10 @@ impl F32Array {
         let n = shape.iter().map(|&d| d as usize).product();
         Self { shape: shape.to_vec(), data: vec![0.0; n] }
     }
-    /// Number of elements the shape promises.
+    /// Number of elements the shape promises (saturating: a hostile shape
+    /// whose product overflows can never match the data it came with).
     pub fn numel(&self) -> usize {
-        self.shape.iter().map(|&d| d as usize).product()
+        self.shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d as usize)).unwrap_or(usize::MAX)
     }
     /// Shape and data agree and every value is finite.
     pub fn check(&self, field: &'static str) -> Result<(), ValidationError> {

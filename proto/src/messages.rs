@@ -4,6 +4,14 @@ use crate::envelope::{MessageKind, WireMessage};
 use crate::error::ValidationError;
 use serde::{Deserialize, Serialize};
 
+fn finite(field: &'static str, index: usize, value: f32) -> Result<(), ValidationError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(ValidationError::NonFinite { field, index, value })
+    }
+}
+
 /// Zones per ToF group (8x8) and groups (front, left, right).
 pub const RAY_ZONES: usize = 64;
 pub const RAY_GROUPS: usize = 3;
@@ -217,8 +225,14 @@ pub struct EpisodeStats {
 impl WireMessage for EpisodeStats {
     const KIND: MessageKind = MessageKind::EpisodeStats;
     fn validate(&self) -> Result<(), ValidationError> {
-        if let Some(e) = self.episodes.iter().find(|e| !e.total_reward.is_finite()) {
-            return Err(ValidationError::NonFinite { field: "episodes.total_reward", index: 0, value: e.total_reward });
+        for (index, e) in self.episodes.iter().enumerate() {
+            finite("episodes.total_reward", index, e.total_reward)?;
+            for (_, v) in &e.reward_terms {
+                finite("episodes.reward_terms", index, *v)?;
+            }
+        }
+        for (index, (_, v)) in self.curriculum.iter().enumerate() {
+            finite("curriculum", index, *v)?;
         }
         Ok(())
     }
@@ -307,6 +321,37 @@ pub struct Telemetry {
 impl WireMessage for Telemetry {
     const KIND: MessageKind = MessageKind::Telemetry;
     fn validate(&self) -> Result<(), ValidationError> {
+        let scalars = [
+            self.yaw,
+            self.cmd_goal.dpsi,
+            self.cmd_goal.speed,
+            self.cmd_planner.dpsi,
+            self.cmd_planner.speed,
+            self.cmd_filtered.dpsi,
+            self.cmd_filtered.speed,
+            self.filter.speed_cap,
+            self.filter.front_clearance,
+            self.loop_compute_us,
+            self.loop_period_us,
+        ];
+        let groups: [(&'static str, &[f32]); 8] = [
+            ("scalars", &scalars),
+            ("base_pos", &self.base_pos),
+            ("base_quat", &self.base_quat),
+            ("base_lin_vel", &self.base_lin_vel),
+            ("base_ang_vel", &self.base_ang_vel),
+            ("goal_body", &self.goal_body),
+            ("goal_world", &self.goal_world),
+            ("rays", &self.rays),
+        ];
+        for (field, vals) in groups {
+            for (index, &v) in vals.iter().enumerate() {
+                finite(field, index, v)?;
+            }
+        }
+        if !self.time_s.is_finite() {
+            return Err(ValidationError::NonFinite { field: "time_s", index: 0, value: self.time_s as f32 });
+        }
         if self.rays.len() != RAY_GROUPS * RAY_ZONES {
             return Err(ValidationError::ShapeMismatch {
                 field: "rays",

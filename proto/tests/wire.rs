@@ -281,3 +281,33 @@ fn any_message_dispatches_by_kind() {
     assert_eq!(MessageKind::from_tag(MessageKind::Weights as u8), Some(MessageKind::Weights));
     assert_eq!(envelope::MessageKind::ALL.len(), 7);
 }
+
+/// Found by `cargo fuzz run envelope`: an EpisodeStats whose reward term was
+/// NaN decoded, and NaN != NaN broke the re-encode round trip.
+#[test]
+fn fuzz_regression_nan_in_episode_stats() {
+    let body = [4u8, 8, 0, 3, 0, 0, 0, 0, 251, 44, 251, 2, 0, 0, 63, 0, 0, 2, 0, 248, 255, 219, 255, 0, 0, 29, 29, 0];
+    let mut bytes = b"LPNV".to_vec();
+    bytes.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
+    bytes.extend_from_slice(&body);
+    if let Ok(env) = decode_any(&bytes) {
+        // Whatever decodes must compare equal to itself (no NaN slipped through).
+        assert_eq!(env.message, env.message.clone());
+    }
+    let mut stats = EpisodeStats { actor_id: "a".into(), policy_version: 0, env_steps: 0, episodes: vec![], curriculum: vec![("v".into(), f32::NAN)] };
+    assert!(encode(&header(), &stats).unwrap_err().to_string().contains("curriculum"));
+    stats.curriculum.clear();
+    stats.episodes.push(EpisodeSummary { length_steps: 1, total_reward: 0.0, end: EpisodeEnd::Fall, reward_terms: vec![("x".into(), f32::INFINITY)] });
+    assert!(encode(&header(), &stats).unwrap_err().to_string().contains("reward_terms"));
+    let mut t = telemetry(0.0);
+    t.base_pos[1] = f32::NAN;
+    assert!(encode(&header(), &t).unwrap_err().to_string().contains("base_pos"));
+}
+
+/// Found by `cargo fuzz run envelope`: a shape whose product overflows usize.
+#[test]
+fn fuzz_regression_shape_product_overflow() {
+    let a = F32Array::new(vec![u32::MAX, u32::MAX, u32::MAX], vec![]);
+    assert_eq!(a.numel(), usize::MAX);
+    assert!(matches!(a.check("obs"), Err(ValidationError::ShapeMismatch { field: "obs", .. })));
+}

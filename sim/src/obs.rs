@@ -1,0 +1,139 @@
+//! Observation layouts as named, documented lists of terms with sizes.
+//!
+//! The layout of each observation vector is data, not code: the env writes
+//! terms in this order, `lpnav describe obs` prints it, and the fingerprint
+//! travels with the weights so that a runtime refuses weights trained on
+//! another layout.
+
+/// One named slice of an observation vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObsTerm {
+    pub name: &'static str,
+    pub size: usize,
+    pub doc: &'static str,
+}
+
+/// An ordered list of terms.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ObsLayout {
+    pub name: &'static str,
+    pub terms: Vec<ObsTerm>,
+}
+
+impl ObsLayout {
+    pub fn dim(&self) -> usize {
+        self.terms.iter().map(|t| t.size).sum()
+    }
+    /// Offset and size of a term.
+    pub fn span(&self, name: &str) -> Option<(usize, usize)> {
+        let mut off = 0;
+        for t in &self.terms {
+            if t.name == name {
+                return Some((off, t.size));
+            }
+            off += t.size;
+        }
+        None
+    }
+    /// `name:v1:term=size,term=size,...`: equal fingerprints mean the same layout.
+    pub fn fingerprint(&self) -> String {
+        let body: Vec<String> = self.terms.iter().map(|t| format!("{}={}", t.name, t.size)).collect();
+        format!("{}:v1:{}", self.name, body.join(","))
+    }
+    /// A table for humans.
+    pub fn describe(&self) -> String {
+        let mut s = format!("{} ({} values)\n", self.name, self.dim());
+        let mut off = 0;
+        for t in &self.terms {
+            s.push_str(&format!("  [{:>4}..{:>4})  {:<18} {:>4}  {}\n", off, off + t.size, t.name, t.size, t.doc));
+            off += t.size;
+        }
+        s
+    }
+}
+
+const fn term(name: &'static str, size: usize, doc: &'static str) -> ObsTerm {
+    ObsTerm { name, size, doc }
+}
+
+pub const NUM_JOINTS: usize = 29;
+pub const RAY_ZONES: usize = 64;
+
+/// Terms shared by actor and critic (eq. 2 of the paper).
+fn backbone_terms() -> Vec<ObsTerm> {
+    vec![
+        term("base_ang_vel", 3, "omega_b: base angular velocity, body frame, rad/s"),
+        term("projected_gravity", 3, "g_b: gravity direction in the body frame"),
+        term("command", 2, "c_t = (dpsi, v*): heading error rad, target speed m/s"),
+        term("joint_pos", NUM_JOINTS, "q - q0, actuator order, rad"),
+        term("joint_vel", NUM_JOINTS, "qdot, rad/s"),
+        term("last_action", NUM_JOINTS, "a_{t-1}, normalised"),
+        term("gait_phase", 2, "b_t = (sin, cos) of the gait clock"),
+        term("rays_front", RAY_ZONES, "rho_f: front ToF 8x8, normalised [0,1], 1 = no return"),
+        term("rays_left", RAY_ZONES, "rho_l: left ToF 8x8"),
+        term("rays_right", RAY_ZONES, "rho_r: right ToF 8x8"),
+    ]
+}
+
+/// o_ll: what the backbone actor sees.
+pub fn backbone_actor() -> ObsLayout {
+    ObsLayout { name: "backbone_actor", terms: backbone_terms() }
+}
+
+/// Side length of the critic's height scan grid (cells along x, y).
+pub const HEIGHT_SCAN: (usize, usize) = (11, 7);
+
+/// The asymmetric critic: o_ll plus privileged terms.
+pub fn backbone_critic() -> ObsLayout {
+    let mut terms = backbone_terms();
+    terms.push(term("height_scan", HEIGHT_SCAN.0 * HEIGHT_SCAN.1, "yaw-aligned downward scan: base height minus ground, m"));
+    terms.push(term("base_lin_vel", 3, "privileged base linear velocity, body frame, m/s"));
+    terms.push(term("foot_contact", 2, "privileged left/right foot contact flags"));
+    ObsLayout { name: "backbone_critic", terms }
+}
+
+/// Which velocity signal the planner gets (paper II-C).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerVariant {
+    /// Dead reckoning: selected joint velocities; the goal is integrated from predicted v_x.
+    DeadReckoning,
+    /// Odometry: measured body-frame velocity; the goal comes from odometry.
+    Odometry,
+}
+
+/// Joints whose velocities the DR planner sees: hip pitch and knee of both
+/// legs carry the stride rhythm that dead reckoning needs.
+pub const DR_JOINTS: [&str; 4] = ["left_hip_pitch_joint", "left_knee_joint", "right_hip_pitch_joint", "right_knee_joint"];
+
+/// o_lp: what the local planner sees (eq. 4).
+pub fn planner(variant: PlannerVariant) -> ObsLayout {
+    let nu = match variant {
+        PlannerVariant::DeadReckoning => term("nu_joint_vel", DR_JOINTS.len(), "nu: hip-pitch and knee velocities, rad/s"),
+        PlannerVariant::Odometry => term("nu_body_vel", 3, "nu: body-frame (vx, vy, yaw rate) from odometry"),
+    };
+    ObsLayout {
+        name: match variant {
+            PlannerVariant::DeadReckoning => "planner_dr",
+            PlannerVariant::Odometry => "planner_odom",
+        },
+        terms: vec![
+            term("yaw", 2, "eta = (cos psi, sin psi)"),
+            nu,
+            term("rays_front", RAY_ZONES, "rho_f"),
+            term("rays_left", RAY_ZONES, "rho_l"),
+            term("rays_right", RAY_ZONES, "rho_r"),
+            term("goal", 4, "xi = (d_x/10, d_y/10, cos beta, sin beta), body frame"),
+        ],
+    }
+}
+
+/// Every layout, for `lpnav describe obs`.
+pub fn all() -> Vec<ObsLayout> {
+    vec![
+        backbone_actor(),
+        backbone_critic(),
+        planner(PlannerVariant::DeadReckoning),
+        planner(PlannerVariant::Odometry),
+    ]
+}

@@ -3,6 +3,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
+mod bench;
 mod demo;
 
 #[derive(Parser)]
@@ -17,6 +18,8 @@ enum Command {
     /// The G1 training model standing and stepping under PD control (a smoke
     /// check of MuJoCo, the model and the box pool; prints a timing summary).
     Demo(demo::DemoArgs),
+    /// Benchmarks that print a table (`sim`).
+    Bench(bench::BenchArgs),
     /// Print observation layouts (named terms with sizes and offsets).
     Describe {
         /// What to describe: `obs`.
@@ -37,6 +40,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Demo(args) => demo::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Describe { what } => match what.as_str() {
             "obs" => {
                 for layout in lpnav_sim::obs::all() {

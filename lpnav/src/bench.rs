@@ -1,0 +1,79 @@
+//! `lpnav bench sim`: raw MuJoCo speed of the training model against the
+//! menagerie mesh model in the same floor + obstacle scene, single thread,
+//! with MuJoCo's own timers showing where a step goes.
+use anyhow::{Context, Result};
+use lpnav_mujoco::{ffi, Data, Model};
+use lpnav_proto::layout::LayoutFamily;
+use lpnav_sim::layouts::{generate, LayoutConfig, ObstaclePool};
+use lpnav_sim::robot::{GainPreset, RobotConfig, G1};
+use lpnav_sim::scene;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// What to benchmark: `sim`.
+    what: String,
+    /// Simulated seconds per measurement.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+}
+
+struct Row {
+    name: String,
+    steps_per_s: f64,
+    timers: [f64; 4],
+}
+
+fn measure(name: &str, mut model: Model, seconds: f64) -> Result<Row> {
+    model.set_timestep(0.005);
+    let cfg = RobotConfig { gains: GainPreset::Uniform { kp: 500.0, kd: 10.0 }, ..Default::default() };
+    let g1 = G1::configure(&mut model, &cfg)?;
+    ObstaclePool::find(&model).apply(&mut model, &generate(&LayoutConfig::default(), LayoutFamily::OpenWall, 0))?;
+    let mut data = Data::new(&model);
+    g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
+    let steps = (seconds / 0.005) as usize;
+    let t = Instant::now();
+    for _ in 0..steps {
+        data.step(&model);
+    }
+    let el = t.elapsed().as_secs_f64();
+    let tm = data.timers();
+    let us = |k: u32| {
+        let (d, n) = tm[k as usize];
+        if n > 0 { 1e6 * d / n as f64 } else { 0.0 }
+    };
+    Ok(Row {
+        name: name.into(),
+        steps_per_s: steps as f64 / el,
+        timers: [
+            us(ffi::mjtTimer_mjTIMER_STEP),
+            us(ffi::mjtTimer_mjTIMER_POS_COLLISION),
+            us(ffi::mjtTimer_mjTIMER_CONSTRAINT),
+            us(ffi::mjtTimer_mjTIMER_POSITION),
+        ],
+    })
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`", args.what);
+    lpnav_mujoco::enable_timers();
+    let cache = scene::default_cache_dir();
+    let t = Instant::now();
+    let train = scene::load_training_model(16, &cache).context("training model")?;
+    let train_load = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let mesh = scene::load_mesh_model(16).context("mesh model")?;
+    let mesh_load = t.elapsed().as_secs_f64();
+    let rows = [measure("training model (primitive colliders)", train, args.seconds)?, measure("menagerie mesh model", mesh, args.seconds)?];
+    println!("| model | mj_step/s | step us | collision us | constraint us | position us |");
+    println!("|---|---|---|---|---|---|");
+    for r in &rows {
+        println!(
+            "| {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            r.name, r.steps_per_s, r.timers[0], r.timers[1], r.timers[2], r.timers[3]
+        );
+    }
+    println!("\ntraining / mesh speed: {:.2}x (target >= 1.2x)", rows[0].steps_per_s / rows[1].steps_per_s);
+    println!("load: training {:.3} s (cached .mjb), mesh {:.3} s (XML)", train_load, mesh_load);
+    Ok(())
+}

@@ -28,9 +28,10 @@ fn measure(name: &str, mut model: Model, seconds: f64) -> Result<Row> {
     model.set_timestep(0.005);
     let cfg = RobotConfig { gains: GainPreset::Uniform { kp: 500.0, kd: 10.0 }, ..Default::default() };
     let g1 = G1::configure(&mut model, &cfg)?;
-    ObstaclePool::find(&model).apply(&mut model, &generate(&LayoutConfig::default(), LayoutFamily::OpenWall, 0))?;
     let mut data = Data::new(&model);
     g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
+    ObstaclePool::find(&model).apply(&mut model, &mut data, &generate(&LayoutConfig::default(), LayoutFamily::OpenWall, 0))?;
+    data.forward(&model);
     let steps = (seconds / 0.005) as usize;
     let t = Instant::now();
     for _ in 0..steps {

@@ -36,9 +36,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
         model.set_timestep(0.005);
         let g1 = G1::configure(&mut model, &cfg)?;
         let layout = generate(&layout_cfg, LayoutFamily::OpenWall, args.seed + i as u64);
-        ObstaclePool::find(&model).apply(&mut model, &layout)?;
         let mut data = Data::new(&model);
         g1.reset_pose(&model, &mut data, layout.spawn.x as f64, layout.spawn.y as f64, layout.spawn.yaw as f64);
+        ObstaclePool::find(&model).apply(&mut model, &mut data, &layout)?;
+        data.forward(&model);
         envs.push((model, data, g1, layout));
     }
     let steps = (args.seconds / 0.005).round() as u64;

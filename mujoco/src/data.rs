@@ -37,6 +37,8 @@ pub struct Contact {
     pub pos: [f64; 3],
     /// Contact normal (first row of the contact frame), from geom1 to geom2.
     pub normal: [f64; 3],
+    /// Contact frame, row-major: normal, then two tangents.
+    pub frame: [f64; 9],
     index: usize,
 }
 
@@ -147,6 +149,20 @@ impl Data {
     pub fn actuator_force(&self) -> &[f64] {
         self.slice(self.raw().actuator_force, self.nu)
     }
+    /// Sets the pose of mocap body `body` (position, yaw-only or full
+    /// quaternion w, x, y, z); takes effect at the next forward/step.
+    /// Panics if `body` is not a mocap body.
+    pub fn set_mocap_pose(&mut self, model: &Model, body: usize, pos: [f64; 3], quat: [f64; 4]) {
+        self.check(model);
+        let id = model.body_mocapid()[body];
+        assert!(id >= 0, "body {body} is not a mocap body");
+        let n = model.raw().nmocap as usize;
+        let id = id as usize;
+        let (p, q) = (self.raw().mocap_pos, self.raw().mocap_quat);
+        self.slice_mut(p, 3 * n)[3 * id..3 * id + 3].copy_from_slice(&pos);
+        self.slice_mut(q, 4 * n)[4 * id..4 * id + 4].copy_from_slice(&quat);
+    }
+
     /// World position of body `b`.
     pub fn xpos(&self, b: usize) -> [f64; 3] {
         let s = &self.slice(self.raw().xpos, 3 * self.nbody)[3 * b..3 * b + 3];
@@ -200,6 +216,7 @@ impl Data {
             dist: c.dist,
             pos: c.pos,
             normal: [c.frame[0], c.frame[1], c.frame[2]],
+            frame: c.frame,
             index,
         })
     }

@@ -240,6 +240,12 @@ impl Model {
         jnt_range, jnt_range_mut, jnt_range, njnt, 2, f64);
     model_array!(/// Actuator force limits declared on each joint, 2 per joint.
         jnt_actfrcrange, jnt_actfrcrange_mut, jnt_actfrcrange, njnt, 2, f64);
+    model_array!(/// Body positions relative to the parent (for mocap bodies: the pose `mj_resetData` restores).
+        body_pos, body_pos_mut, body_pos, nbody, 3, f64);
+    model_array!(/// Body orientations relative to the parent (w, x, y, z).
+        body_quat, body_quat_mut, body_quat, nbody, 4, f64);
+    model_array!(/// Mocap index of each body (-1 = not a mocap body).
+        body_mocapid, body_mocapid_mut, body_mocapid, nbody, 1, i32);
     model_array!(/// Mass per body.
         body_mass, body_mass_mut, body_mass, nbody, 1, f64);
     model_array!(/// Armature per dof.
@@ -268,15 +274,31 @@ impl Model {
         Some(unsafe { std::slice::from_raw_parts(m.key_qpos.add(key * nq), nq) })
     }
 
-    /// Moves/resizes a box geom and keeps the broadphase bounds consistent,
-    /// so obstacle layouts change per episode without recompiling.
-    pub fn set_box_geom(&mut self, geom: usize, pos: [f64; 3], yaw: f64, half: [f64; 3]) {
-        let (s, c) = (0.5 * yaw).sin_cos();
+    /// Moves/resizes a box geom of the world body and keeps the broadphase
+    /// bounds consistent. MuJoCo caches the orientation of world-body geoms
+    /// at compile time, so only translation and size take effect here; for
+    /// rotated obstacles use [`set_mocap_box`](Self::set_mocap_box).
+    pub fn set_box_geom(&mut self, geom: usize, pos: [f64; 3], half: [f64; 3]) {
         self.geom_pos_mut()[3 * geom..3 * geom + 3].copy_from_slice(&pos);
-        self.geom_quat_mut()[4 * geom..4 * geom + 4].copy_from_slice(&[c, 0.0, 0.0, s]);
+        self.set_box_size(geom, half);
+    }
+
+    /// Resizes a box geom and updates its bounding sphere and AABB.
+    pub fn set_box_size(&mut self, geom: usize, half: [f64; 3]) {
         self.geom_size_mut()[3 * geom..3 * geom + 3].copy_from_slice(&half);
         self.geom_rbound_mut()[geom] = (half[0] * half[0] + half[1] * half[1] + half[2] * half[2]).sqrt();
         self.geom_aabb_mut()[6 * geom..6 * geom + 6].copy_from_slice(&[0.0, 0.0, 0.0, half[0], half[1], half[2]]);
+    }
+
+    /// Resizes the box geom of a mocap `body` and stores its pose as the
+    /// body's default (what a new `Data` starts from). A live `Data` takes
+    /// the pose through [`Data::set_mocap_pose`]. Obstacle layouts then change
+    /// per episode without recompiling.
+    pub fn set_mocap_box(&mut self, body: usize, geom: usize, pos: [f64; 3], yaw: f64, half: [f64; 3]) {
+        let (s, c) = (0.5 * yaw).sin_cos();
+        self.body_pos_mut()[3 * body..3 * body + 3].copy_from_slice(&pos);
+        self.body_quat_mut()[4 * body..4 * body + 4].copy_from_slice(&[c, 0.0, 0.0, s]);
+        self.set_box_size(geom, half);
     }
 }
 

@@ -152,11 +152,45 @@ fn box_geoms_move_without_recompiling() {
     let dir = tempfile::tempdir().unwrap();
     let mut model = Model::from_xml_string(WALL, dir.path()).unwrap();
     let wall = model.id(ObjType::Geom, "wall").unwrap();
-    model.set_box_geom(wall, [3.0, 0.0, 0.5], 0.0, [0.1, 2.0, 0.5]);
+    model.set_box_geom(wall, [3.0, 0.0, 0.5], [0.1, 2.0, 0.5]);
     let robot = model.id(ObjType::Body, "robot").unwrap() as i32;
     let mut data = Data::new(&model);
     data.forward(&model);
     let hit = data.ray(&model, [0.0, 0.0, 0.3], [1.0, 0.0, 0.0], None, true, robot).unwrap();
     assert_eq!(hit.geom, wall);
     assert!((hit.dist - 2.9).abs() < 1e-9, "{}", hit.dist);
+}
+
+const MOCAP: &str = r#"
+<mujoco>
+  <worldbody>
+    <body name="box" mocap="true" pos="10 10 0"><geom name="box" type="box" size="0.1 0.1 0.1"/></body>
+  </worldbody>
+</mujoco>"#;
+
+#[test]
+fn mocap_boxes_move_and_rotate_without_recompiling() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut model = Model::from_xml_string(MOCAP, dir.path()).unwrap();
+    let body = model.id(ObjType::Body, "box").unwrap();
+    let geom = model.id(ObjType::Geom, "box").unwrap();
+    // A 2 m x 0.2 m plank centred 3 m ahead, turned 90 degrees: seen end-on.
+    model.set_mocap_box(body, geom, [3.0, 0.0, 0.5], std::f64::consts::FRAC_PI_2, [1.0, 0.1, 0.5]);
+    let mut data = Data::new(&model);
+    data.reset(&model);
+    data.forward(&model);
+    let hit = data.ray(&model, [0.0, 0.0, 0.5], [1.0, 0.0, 0.0], None, true, -1).unwrap();
+    assert!((hit.dist - 2.9).abs() < 1e-9, "rotated plank face at 2.9 m, got {}", hit.dist);
+    // A live Data moves it through the mocap pose: 1 m further, unturned.
+    data.set_mocap_pose(&model, body, [4.0, 0.0, 0.5], [1.0, 0.0, 0.0, 0.0]);
+    data.forward(&model);
+    let hit = data.ray(&model, [0.0, 0.0, 0.5], [1.0, 0.0, 0.0], None, true, -1).unwrap();
+    assert!((hit.dist - 3.0).abs() < 1e-9, "{}", hit.dist);
+    data.set_mocap_pose(&model, body, [3.0, 0.0, 0.5], [std::f64::consts::FRAC_PI_4.cos(), 0.0, 0.0, std::f64::consts::FRAC_PI_4.sin()]);
+    data.forward(&model);
+    // Turned, the plank spans y = +-1 m: a ray 0.5 m to the side still hits
+    // (it would miss the unturned plank), one 1.2 m to the side misses.
+    let side = data.ray(&model, [0.0, 0.5, 0.5], [1.0, 0.0, 0.0], None, true, -1).unwrap();
+    assert!((side.dist - 2.9).abs() < 1e-9);
+    assert!(data.ray(&model, [0.0, 1.2, 0.5], [1.0, 0.0, 0.0], None, true, -1).is_none());
 }

@@ -1,6 +1,6 @@
 //! Seeded obstacle layouts for the paper's task families, and their
 //! placement into the model's pre-allocated box pool.
-use lpnav_mujoco::{Model, ObjType};
+use lpnav_mujoco::{Data, Model, ObjType};
 use lpnav_proto::layout::{BoxObstacle, LayoutFamily, LayoutSpec, Pose2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -144,10 +144,11 @@ pub fn generate(cfg: &LayoutConfig, family: LayoutFamily, seed: u64) -> LayoutSp
     }
 }
 
-/// The pooled obstacle geoms of a model, in name order.
+/// The pooled obstacles of a model (a mocap body with one box geom each), in name order.
 #[derive(Debug, Clone)]
 pub struct ObstaclePool {
     pub geoms: Vec<usize>,
+    pub bodies: Vec<usize>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -159,27 +160,36 @@ pub struct PoolTooSmall {
 
 impl ObstaclePool {
     pub fn find(model: &Model) -> Self {
-        let geoms = (0..)
-            .map_while(|i| model.id(ObjType::Geom, &format!("{}{i:02}", crate::scene::OBSTACLE_PREFIX)))
-            .collect();
-        Self { geoms }
+        let name = |i: usize| format!("{}{i:02}", crate::scene::OBSTACLE_PREFIX);
+        let (geoms, bodies) = (0..)
+            .map_while(|i| Some((model.id(ObjType::Geom, &name(i))?, model.id(ObjType::Body, &name(i))?)))
+            .unzip();
+        Self { geoms, bodies }
     }
 
-    /// Moves the pool's boxes to the layout's obstacles and parks the rest.
-    pub fn apply(&self, model: &mut Model, layout: &LayoutSpec) -> Result<(), PoolTooSmall> {
+    /// Moves the pool's boxes to the layout's obstacles and parks the rest,
+    /// in the model (sizes, default poses) and in `data` (live mocap poses;
+    /// takes effect at its next forward/step).
+    pub fn apply(&self, model: &mut Model, data: &mut Data, layout: &LayoutSpec) -> Result<(), PoolTooSmall> {
         if layout.obstacles.len() > self.geoms.len() {
             return Err(PoolTooSmall { needed: layout.obstacles.len(), capacity: self.geoms.len() });
         }
-        for (i, &g) in self.geoms.iter().enumerate() {
+        for (i, (&g, &b)) in self.geoms.iter().zip(&self.bodies).enumerate() {
             match layout.obstacles.get(i) {
-                Some(o) => model.set_box_geom(
+                Some(o) => model.set_mocap_box(
+                    b,
                     g,
                     [o.center[0] as f64, o.center[1] as f64, 0.5 * o.height as f64],
                     o.yaw as f64,
                     [o.half_extents[0] as f64, o.half_extents[1] as f64, 0.5 * o.height as f64],
                 ),
-                None => model.set_box_geom(g, [500.0 + 2.0 * i as f64, 500.0, -5.0], 0.0, [0.01, 0.01, 0.01]),
+                None => model.set_mocap_box(b, g, [500.0 + 2.0 * i as f64, 500.0, -5.0], 0.0, [0.01, 0.01, 0.01]),
             }
+            let mut pos = [0.0; 3];
+            pos.copy_from_slice(&model.body_pos()[3 * b..3 * b + 3]);
+            let mut quat = [0.0; 4];
+            quat.copy_from_slice(&model.body_quat()[4 * b..4 * b + 4]);
+            data.set_mocap_pose(model, b, pos, quat);
         }
         Ok(())
     }

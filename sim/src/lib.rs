@@ -16,12 +16,14 @@
 //! let mut model = scene::load_training_model(16, &scene::default_cache_dir())?;
 //! let g1 = robot::G1::configure(&mut model, &robot::RobotConfig::default())?;
 //! let layout = layouts::generate(&Default::default(), LayoutFamily::OpenWall, 7);
-//! layouts::ObstaclePool::find(&model).apply(&mut model, &layout)?;
 //! let mut data = lpnav_mujoco::Data::new(&model);
 //! g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
+//! layouts::ObstaclePool::find(&model).apply(&mut model, &mut data, &layout)?;
+//! data.forward(&model);
 //! data.step(&model);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
+pub mod env;
 pub mod layouts;
 pub mod obs;
 pub mod robot;

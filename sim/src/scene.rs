@@ -57,11 +57,15 @@ fn read(path: &Path) -> Result<String, SceneError> {
 fn obstacle_pool_xml(pool: usize) -> String {
     // Parked far away and tiny; reset moves the ones a layout uses.
     let mut s = String::new();
+    // Each obstacle is the one geom of a mocap body: MuJoCo caches the
+    // orientation of world-body geoms at compile time, while a mocap body's
+    // pose is state that a reset restores from the model.
     for i in 0..pool {
         s.push_str(&format!(
-            "    <geom name=\"{OBSTACLE_PREFIX}{i:02}\" type=\"box\" size=\"0.01 0.01 0.01\" pos=\"{} 500 -5\" \
+            "    <body name=\"{OBSTACLE_PREFIX}{i:02}\" mocap=\"true\" pos=\"{} 500 -5\">\n      \
+             <geom name=\"{OBSTACLE_PREFIX}{i:02}\" type=\"box\" size=\"0.01 0.01 0.01\" \
              group=\"{OBSTACLE_GROUP}\" contype=\"{OBSTACLE_CONTACT_BIT}\" conaffinity=\"0\" condim=\"3\" \
-             rgba=\"0.75 0.45 0.25 1\"/>\n",
+             rgba=\"0.75 0.45 0.25 1\"/>\n    </body>\n",
             500 + 2 * i
         ));
     }

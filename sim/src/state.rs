@@ -45,8 +45,10 @@ pub struct RobotState {
     pub joint_vel: Vec<f64>,
     /// Left/right foot touching the floor.
     pub foot_contact: [bool; 2],
-    /// Planar speed of each foot, world frame, m/s.
-    pub foot_speed_xy: [f64; 2],
+    /// Linear velocity of each foot, world frame, m/s.
+    pub foot_vel_w: [[f64; 3]; 2],
+    /// Total contact force on each foot (floor and obstacles), world frame, N.
+    pub foot_force_w: [[f64; 3]; 2],
     /// Largest normal force of any robot-obstacle contact, N (0 = none).
     pub obstacle_force: f64,
     /// Deepest robot-obstacle penetration, m (0 = none).
@@ -79,8 +81,9 @@ impl RobotState {
         }
         for side in 0..2 {
             let fv = data.body_velocity(model, g1.feet[side], false);
-            out.foot_speed_xy[side] = (fv[3] * fv[3] + fv[4] * fv[4]).sqrt();
+            out.foot_vel_w[side] = [fv[3], fv[4], fv[5]];
         }
+        out.foot_force_w = [[0.0; 3]; 2];
         out.foot_contact = [false, false];
         out.obstacle_force = 0.0;
         out.obstacle_penetration = 0.0;
@@ -95,8 +98,15 @@ impl RobotState {
             let Some(rg) = robot_geom else { continue };
             let other = if rg == g1_ { g2_ } else { g1_ };
             let foot_side = (0..2).find(|&s| g1.foot_geoms[s].contains(&rg));
+            let f = data.contact_force(model, &c);
+            if let Some(side) = foot_side {
+                // Contact-frame force to world: the frame's rows are its axes.
+                let fr = c.frame;
+                for k in 0..3 {
+                    out.foot_force_w[side][k] += f[0] * fr[k] + f[1] * fr[3 + k] + f[2] * fr[6 + k];
+                }
+            }
             if groups[other] == OBSTACLE_GROUP {
-                let f = data.contact_force(model, &c);
                 out.obstacle_force = out.obstacle_force.max(f[0].abs());
                 out.obstacle_penetration = out.obstacle_penetration.max((-c.dist).max(0.0));
                 if foot_side.is_some() {

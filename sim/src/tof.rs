@@ -1,4 +1,9 @@
 //! The three ToF groups cast with MuJoCo rays against the obstacle group.
+//!
+//! One `mj_ray` per zone rather than `mj_multiRay`: measured here, MuJoCo
+//! 4.0.0's `mj_multiRay` misses geoms of mocap bodies (our obstacle pool)
+//! entirely, and per the shared baselines it is no faster than 192 single
+//! rays anyway.
 use crate::scene::OBSTACLE_GROUP;
 use crate::state::body_to_world;
 use lpnav_mujoco::{Data, Model, NGROUP};
@@ -11,48 +16,33 @@ pub struct MountedGrid {
     pub dirs_base: Vec<[f64; 3]>,
 }
 
-/// Casts every zone of every group; writes normalised returns (1 = none)
-/// into `out` (len = 64 * groups) and raw distances into `dist_scratch`.
+/// Casts every zone of every group against the obstacle geom group.
 pub struct TofCaster {
     pub grids: Vec<MountedGrid>,
     pub range: f64,
     mask: [bool; NGROUP],
-    dirs_world: Vec<f64>,
-    dist: Vec<f64>,
-    geom: Vec<i32>,
 }
 
 impl TofCaster {
     pub fn new(grids: Vec<MountedGrid>, range: f64) -> Self {
         let mut mask = [false; NGROUP];
         mask[OBSTACLE_GROUP as usize] = true;
-        let n = grids.iter().map(|g| g.dirs_base.len()).max().unwrap_or(0);
-        Self { grids, range, mask, dirs_world: vec![0.0; 3 * n], dist: vec![0.0; n], geom: vec![0; n] }
+        Self { grids, range, mask }
     }
 
-    pub fn cast(&mut self, model: &Model, data: &mut Data, base_pos: [f64; 3], base_rot: &[f64; 9], out: &mut [f32]) {
+    /// Writes the distance of each zone in metres into `out` (len = 64 per
+    /// group), `f32::INFINITY` where nothing is within range.
+    pub fn cast(&self, model: &Model, data: &Data, base_pos: [f64; 3], base_rot: &[f64; 9], out: &mut [f32]) {
         let mut k = 0;
         for g in &self.grids {
             let o = body_to_world(base_rot, g.origin_base);
             let origin = [base_pos[0] + o[0], base_pos[1] + o[1], base_pos[2] + o[2]];
-            for (i, d) in g.dirs_base.iter().enumerate() {
+            for d in &g.dirs_base {
                 let w = body_to_world(base_rot, *d);
-                self.dirs_world[3 * i..3 * i + 3].copy_from_slice(&w);
-            }
-            let n = g.dirs_base.len();
-            data.multi_ray(
-                model,
-                origin,
-                &self.dirs_world[..3 * n],
-                Some(&self.mask),
-                true,
-                -1,
-                self.range,
-                &mut self.dist[..n],
-                &mut self.geom[..n],
-            );
-            for i in 0..n {
-                out[k] = if self.dist[i] < 0.0 { 1.0 } else { (self.dist[i] / self.range).clamp(0.0, 1.0) as f32 };
+                out[k] = match data.ray(model, origin, w, Some(&self.mask), true, -1) {
+                    Some(hit) if hit.dist <= self.range => hit.dist as f32,
+                    _ => f32::INFINITY,
+                };
                 k += 1;
             }
         }

@@ -44,9 +44,9 @@ fn layouts_move_the_pool_and_rays_see_them() {
     let pool = ObstaclePool::find(&model);
     assert_eq!(pool.geoms.len(), 16);
     let layout = generate(&LayoutConfig::default(), LayoutFamily::OpenWall, 3);
-    pool.apply(&mut model, &layout).unwrap();
-    let pelvis = model.id(ObjType::Body, "pelvis").unwrap() as i32;
     let mut data = Data::new(&model);
+    pool.apply(&mut model, &mut data, &layout).unwrap();
+    let pelvis = model.id(ObjType::Body, "pelvis").unwrap() as i32;
     data.forward(&model);
     let wall = layout.obstacles[0];
     let near_face = (wall.center[0] - wall.half_extents[0]) as f64;
@@ -57,12 +57,12 @@ fn layouts_move_the_pool_and_rays_see_them() {
     assert!((hit.dist - near_face).abs() < 1e-5, "{} vs {near_face}", hit.dist);
     // A second layout in the same model: the old wall is gone.
     let indoor = generate(&LayoutConfig::default(), LayoutFamily::Indoor, 1);
-    pool.apply(&mut model, &indoor).unwrap();
+    pool.apply(&mut model, &mut data, &indoor).unwrap();
     data.forward(&model);
     let hit = data.ray(&model, [indoor.spawn.x as f64, indoor.spawn.y as f64, 1.0], [-1.0, 0.0, 0.0], Some(&mask), true, pelvis).unwrap();
     assert!(hit.dist < 1.5, "room wall behind the spawn: {}", hit.dist);
     // Too many obstacles is an error that names the knob.
     let mut big = indoor.clone();
     big.obstacles = vec![big.obstacles[0]; 17];
-    assert!(pool.apply(&mut model, &big).unwrap_err().to_string().contains("obstacle_pool"));
+    assert!(pool.apply(&mut model, &mut data, &big).unwrap_err().to_string().contains("obstacle_pool"));
 }

@@ -1,0 +1,364 @@
+//! The proxy body: a planar stand-in for the G1 with its footprint, driven
+//! through the same `(dpsi, v*)` command with first-order speed and yaw-rate
+//! tracking, seeing the same three ToF groups (analytic box raycasts from the
+//! default mounts, 12 Hz hold) and passing the same [`SafetyFilter`]. It runs
+//! the `LayoutSpec` scenes without a physics engine, for fast planner and
+//! teacher experiments and for tests of the navigation stack.
+use crate::angles::{rotate_body_to_world, wrap_pi};
+use crate::error::{check, ConfigError};
+use crate::raygrid::{rot_z, RayFrame, RayGeometry, RaySensor, SensorConfig};
+use crate::safety::{SafetyFilter, SafetyFilterConfig};
+use crate::{seeded_rng, NavConfig, NavRng};
+use lpnav_proto::layout::{LayoutSpec, Pose2};
+use lpnav_proto::messages::{Command, FilterState};
+use serde::{Deserialize, Serialize};
+
+/// Body size, tracking dynamics and contact thresholds of the proxy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ProxyBodyConfig {
+    /// Footprint circle radius, m. 0.3: encloses the G1's shoulders and the
+    /// arm and foot swing at speed (the robot is ~0.45 m wide).
+    pub footprint_radius_m: f32,
+    /// Height of the base (pelvis) above the ground, m, where the sensor
+    /// mounts are referenced. 0.78 m: the G1's standing pelvis height.
+    pub base_height_m: f32,
+    /// Time constant of the body-velocity response to a speed command, s.
+    /// 0.4: a trained G1 backbone settles on a speed step in about a second.
+    pub speed_time_constant_s: f32,
+    /// Time constant of the yaw-rate response, s. 0.2: turning needs no
+    /// momentum build-up and follows the command within a few steps.
+    pub yaw_rate_time_constant_s: f32,
+    /// Largest change of the planar body velocity, m/s^2. 2.0: a humanoid
+    /// brakes at roughly 0.2 g; also the deceleration the safety filter's
+    /// stopping time assumes.
+    pub max_accel_mps2: f32,
+    /// Forward speed limit, m/s (the curriculum's final 3.0 m/s).
+    pub max_speed_mps: f32,
+    /// Sideways speed limit, m/s. 0.5: the backbone tracks v* along the
+    /// goal direction, but a biped sidesteps slowly.
+    pub max_lateral_speed_mps: f32,
+    /// Yaw-rate limit, rad/s (the reward's omega_max).
+    pub max_yaw_rate_rps: f32,
+    /// Yaw-rate target per rad of heading error, 1/s (the reward's k_psi):
+    /// the backbone was trained to turn at clip(k_psi dpsi, +-omega_max).
+    pub heading_gain_per_s: f32,
+    /// Heading errors from this size on are turned in place (no planar
+    /// velocity), rad; the reward's in-place-turn threshold.
+    pub in_place_turn_min_dpsi_rad: f32,
+    /// Contact brush when the footprint is closer than this to an obstacle,
+    /// m. 0.02: the circle already envelops the swinging limbs, so touching
+    /// it is a limb grazing the obstacle (MuJoCo's contact margin is similar).
+    pub brush_margin_m: f32,
+    /// Hard collision when the footprint overlaps an obstacle by more than
+    /// this, m. 0.10: the circle overestimates the torso by about that much,
+    /// so a deeper overlap is the torso itself hitting.
+    pub hard_penetration_m: f32,
+    /// Seed of the proxy's own RNG (sensor noise only).
+    pub seed: u64,
+}
+
+impl Default for ProxyBodyConfig {
+    fn default() -> Self {
+        Self {
+            footprint_radius_m: 0.3,
+            base_height_m: 0.78,
+            speed_time_constant_s: 0.4,
+            yaw_rate_time_constant_s: 0.2,
+            max_accel_mps2: 2.0,
+            max_speed_mps: 3.0,
+            max_lateral_speed_mps: 0.5,
+            max_yaw_rate_rps: 1.5,
+            heading_gain_per_s: 1.5,
+            in_place_turn_min_dpsi_rad: 1.0,
+            brush_margin_m: 0.02,
+            hard_penetration_m: 0.10,
+            seed: 0,
+        }
+    }
+}
+
+impl ProxyBodyConfig {
+    /// Range-checks every field; an error names it as `{prefix}.field`.
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        let f = |name: &str| format!("{prefix}.{name}");
+        check::positive(&f("footprint_radius_m"), self.footprint_radius_m)?;
+        check::non_negative(&f("base_height_m"), self.base_height_m)?;
+        check::positive(&f("speed_time_constant_s"), self.speed_time_constant_s)?;
+        check::positive(&f("yaw_rate_time_constant_s"), self.yaw_rate_time_constant_s)?;
+        check::positive(&f("max_accel_mps2"), self.max_accel_mps2)?;
+        check::non_negative(&f("max_speed_mps"), self.max_speed_mps)?;
+        check::non_negative(&f("max_lateral_speed_mps"), self.max_lateral_speed_mps)?;
+        check::non_negative(&f("max_yaw_rate_rps"), self.max_yaw_rate_rps)?;
+        check::non_negative(&f("heading_gain_per_s"), self.heading_gain_per_s)?;
+        check::non_negative(&f("in_place_turn_min_dpsi_rad"), self.in_place_turn_min_dpsi_rad)?;
+        check::non_negative(&f("brush_margin_m"), self.brush_margin_m)?;
+        check::non_negative(&f("hard_penetration_m"), self.hard_penetration_m)
+    }
+}
+
+/// What one proxy step produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProxyStep {
+    /// Pose after the step.
+    pub pose: Pose2,
+    /// Planar body-frame velocity after the step [vx, vy], m/s.
+    pub v_body: [f32; 2],
+    /// Yaw rate after the step, rad/s.
+    pub yaw_rate: f32,
+    /// The normalised rays the step's command was filtered against (held
+    /// at 12 Hz; taken at the start of the step).
+    pub rays: RayFrame,
+    /// Whether `rays` is a new sensor reading.
+    pub fresh_rays: bool,
+    /// The command after the safety filter: what the body tracked.
+    pub filtered: Command,
+    /// The safety filter's state this step.
+    pub filter: FilterState,
+    /// Distance from the footprint to the nearest obstacle after the step,
+    /// m (negative = overlap).
+    pub clearance_m: f32,
+    /// Footprint within the brush margin, below hard-collision depth.
+    pub contact_brush: bool,
+    /// Footprint overlap deeper than the hard-collision depth.
+    pub hard_collision: bool,
+}
+
+/// The planar proxy of the G1.
+#[derive(Debug, Clone)]
+pub struct ProxyBody {
+    cfg: ProxyBodyConfig,
+    geometry: RayGeometry,
+    sensor: RaySensor,
+    filter: SafetyFilter,
+    rng: NavRng,
+    pose: Pose2,
+    v_body: [f32; 2],
+    yaw_rate: f32,
+}
+
+impl ProxyBody {
+    /// A proxy using the config's proxy, sensor and safety sections: the
+    /// same sensors and filter the simulated robot uses.
+    pub fn new(cfg: &NavConfig) -> Result<Self, ConfigError> {
+        Self::from_parts(cfg.proxy.clone(), &cfg.sensors, cfg.safety.clone())
+    }
+
+    pub fn from_parts(
+        proxy: ProxyBodyConfig,
+        sensors: &SensorConfig,
+        safety: SafetyFilterConfig,
+    ) -> Result<Self, ConfigError> {
+        proxy.validate("proxy")?;
+        let sensor = RaySensor::new(sensors)?;
+        let filter = SafetyFilter::new(safety, &sensors.grid)?;
+        Ok(Self {
+            geometry: RayGeometry::new(&sensors.grid, &sensors.mounts),
+            sensor,
+            filter,
+            rng: seeded_rng(proxy.seed),
+            cfg: proxy,
+            pose: Pose2::default(),
+            v_body: [0.0; 2],
+            yaw_rate: 0.0,
+        })
+    }
+
+    pub fn config(&self) -> &ProxyBodyConfig {
+        &self.cfg
+    }
+
+    pub fn pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// Restarts the noise RNG (for per-episode reproducibility).
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = seeded_rng(seed);
+    }
+
+    /// Places the body at rest at `pose`; the next step takes a fresh reading.
+    pub fn reset(&mut self, pose: Pose2) {
+        self.pose = Pose2 { yaw: wrap_pi(pose.yaw), ..pose };
+        self.v_body = [0.0; 2];
+        self.yaw_rate = 0.0;
+        self.sensor.reset();
+    }
+
+    /// The planar velocity and yaw rate the body tracks for a filtered command.
+    fn targets(&self, cmd: Command) -> ([f32; 2], f32) {
+        let c = &self.cfg;
+        let yaw_rate = (c.heading_gain_per_s * cmd.dpsi).clamp(-c.max_yaw_rate_rps, c.max_yaw_rate_rps);
+        if cmd.dpsi.abs() >= c.in_place_turn_min_dpsi_rad {
+            return ([0.0; 2], yaw_rate);
+        }
+        let speed = cmd.speed.max(0.0);
+        let (s, co) = cmd.dpsi.sin_cos();
+        let vx = (speed * co).clamp(0.0, c.max_speed_mps);
+        let vy = (speed * s).clamp(-c.max_lateral_speed_mps, c.max_lateral_speed_mps);
+        ([vx, vy], yaw_rate)
+    }
+
+    /// Advances by `dt` seconds under `cmd` in `layout`: sense (12 Hz hold),
+    /// filter, track, integrate, check contacts.
+    pub fn step(&mut self, cmd: Command, layout: &LayoutSpec, dt: f32) -> ProxyStep {
+        let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
+        let base = [self.pose.x, self.pose.y, self.cfg.base_height_m];
+        let rot = rot_z(self.pose.yaw);
+        let range = self.sensor.grid().range_m;
+        let geometry = &self.geometry;
+        let (rays, fresh_rays) = self.sensor.observe(dt, &mut self.rng, |out| {
+            geometry.cast_frame(base, &rot, &layout.obstacles, range, out);
+        });
+        let rays = *rays;
+        let (filtered, filter) = self.filter.filter(cmd, &rays);
+
+        let (v_target, w_target) = self.targets(filtered);
+        let c = &self.cfg;
+        let blend = 1.0 - (-dt / c.speed_time_constant_s).exp();
+        let mut dv = [(v_target[0] - self.v_body[0]) * blend, (v_target[1] - self.v_body[1]) * blend];
+        let dv_norm = dv[0].hypot(dv[1]);
+        let dv_max = c.max_accel_mps2 * dt;
+        if dv_norm > dv_max {
+            dv = [dv[0] * dv_max / dv_norm, dv[1] * dv_max / dv_norm];
+        }
+        self.v_body = [self.v_body[0] + dv[0], self.v_body[1] + dv[1]];
+        let blend_w = 1.0 - (-dt / c.yaw_rate_time_constant_s).exp();
+        self.yaw_rate =
+            (self.yaw_rate + (w_target - self.yaw_rate) * blend_w).clamp(-c.max_yaw_rate_rps, c.max_yaw_rate_rps);
+
+        // Midpoint heading: exact for constant rates to second order.
+        let mid_yaw = self.pose.yaw + 0.5 * self.yaw_rate * dt;
+        let v_world = rotate_body_to_world(mid_yaw, self.v_body);
+        self.pose = Pose2 {
+            x: self.pose.x + v_world[0] * dt,
+            y: self.pose.y + v_world[1] * dt,
+            yaw: wrap_pi(self.pose.yaw + self.yaw_rate * dt),
+        };
+
+        let clearance_m = layout.clearance([self.pose.x, self.pose.y]) - c.footprint_radius_m;
+        let hard_collision = clearance_m < -c.hard_penetration_m;
+        let contact_brush = !hard_collision && clearance_m < c.brush_margin_m;
+        ProxyStep {
+            pose: self.pose,
+            v_body: self.v_body,
+            yaw_rate: self.yaw_rate,
+            rays,
+            fresh_rays,
+            filtered,
+            filter,
+            clearance_m,
+            contact_brush,
+            hard_collision,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::angles::{body_bearing, distance};
+    use lpnav_proto::layout::{BoxObstacle, LayoutFamily};
+
+    fn scene(obstacles: Vec<BoxObstacle>, goal: [f32; 2]) -> LayoutSpec {
+        LayoutSpec {
+            family: LayoutFamily::OpenWall,
+            seed: 0,
+            bounds: [-2.0, -6.0, 12.0, 6.0],
+            obstacles,
+            spawn: Pose2::default(),
+            goal,
+        }
+    }
+
+    #[test]
+    fn reaches_a_goal_in_the_open_field() {
+        let layout = scene(vec![], [8.0, 3.0]);
+        let mut body = ProxyBody::new(&NavConfig::default()).unwrap();
+        // Start facing away from the goal: needs an in-place turn first.
+        body.reset(Pose2 { x: 0.0, y: 0.0, yaw: -2.5 });
+        let mut reached_at = None;
+        for k in 0..1000 {
+            let pose = body.pose();
+            let cmd = Command { dpsi: body_bearing(pose, layout.goal), speed: 1.0 };
+            let s = body.step(cmd, &layout, 0.02);
+            assert!(!s.contact_brush && !s.hard_collision);
+            assert!(!s.filter.braking, "nothing to brake for");
+            assert!(s.v_body[0] <= 1.0 + 1e-4);
+            if distance([s.pose.x, s.pose.y], layout.goal) < 0.3 {
+                reached_at = Some(k as f32 * 0.02);
+                break;
+            }
+        }
+        // 8.5 m at 1 m/s plus a ~2.5 rad turn and the speed lag.
+        let t = reached_at.expect("goal not reached in 20 s");
+        assert!((8.5..13.0).contains(&t), "arrived after {t} s");
+    }
+
+    fn wall_run(safety: SafetyFilterConfig) -> (Vec<ProxyStep>, LayoutSpec) {
+        // Wall face at x = 4.0, 4 m wide, 2 m high.
+        let layout = scene(vec![BoxObstacle::aabb([4.1, 0.0], [0.1, 2.0], 2.0)], [8.0, 0.0]);
+        let cfg = NavConfig { safety, ..NavConfig::default() };
+        let mut body = ProxyBody::new(&cfg).unwrap();
+        body.reset(Pose2::default());
+        let mut steps = Vec::new();
+        for _ in 0..750 {
+            let s = body.step(Command { dpsi: 0.0, speed: 1.5 }, &layout, 0.02);
+            let stop = s.hard_collision;
+            steps.push(s);
+            if stop {
+                break;
+            }
+        }
+        (steps, layout)
+    }
+
+    #[test]
+    fn stops_before_a_wall_with_the_safety_filter() {
+        let (steps, _) = wall_run(SafetyFilterConfig::default());
+        assert_eq!(steps.len(), 750, "no hard collision");
+        assert!(steps.iter().all(|s| !s.contact_brush && !s.hard_collision));
+        assert!(steps.iter().any(|s| s.filter.braking));
+        let last = steps.last().unwrap();
+        assert!(last.v_body[0].abs() < 0.05, "stopped: {:?}", last.v_body);
+        // Stopped near the 0.40 m margin ahead of the sensor (x + 0.10).
+        let sensor_gap = 4.0 - (last.pose.x + 0.10);
+        assert!((0.2..0.6).contains(&sensor_gap), "gap {sensor_gap}, pose {:?}", last.pose);
+        assert!(last.clearance_m > 0.1, "{}", last.clearance_m);
+        // The reported clearance is the held front return.
+        assert!((last.filter.front_clearance - sensor_gap).abs() < 0.05);
+    }
+
+    #[test]
+    fn without_the_filter_it_runs_into_the_wall() {
+        let cfg = SafetyFilterConfig { enabled: false, ..Default::default() };
+        let (steps, _) = wall_run(cfg);
+        assert!(steps.last().unwrap().hard_collision);
+        assert!(steps.iter().any(|s| s.contact_brush), "brushes before the crash");
+        assert!(steps.iter().all(|s| !s.filter.braking));
+    }
+
+    #[test]
+    fn rays_see_the_wall_and_are_held_between_readings() {
+        let layout = scene(vec![BoxObstacle::aabb([2.1, 0.0], [0.1, 2.0], 2.0)], [8.0, 0.0]);
+        let mut body = ProxyBody::new(&NavConfig::default()).unwrap();
+        body.reset(Pose2::default());
+        let s0 = body.step(Command::default(), &layout, 0.02);
+        assert!(s0.fresh_rays);
+        // Front centre zones: the wall is 1.9 m ahead of the sensor.
+        let centre = s0.rays[27] * 4.0;
+        assert!((centre - 1.9 / 0.99).abs() < 0.05, "{centre}");
+        // The side cones (+-22.5 deg about +-y) never reach x = 2 within 4 m.
+        assert!(s0.rays[64..].iter().all(|&r| r == 1.0));
+        let s1 = body.step(Command::default(), &layout, 0.02);
+        assert!(!s1.fresh_rays);
+        assert_eq!(s1.rays, s0.rays);
+    }
+
+    #[test]
+    fn negative_time_constant_is_rejected_by_name() {
+        let proxy = ProxyBodyConfig { speed_time_constant_s: -0.1, ..Default::default() };
+        let e = ProxyBody::from_parts(proxy, &SensorConfig::default(), SafetyFilterConfig::default()).unwrap_err();
+        assert!(e.to_string().contains("proxy.speed_time_constant_s"), "{e}");
+    }
+}

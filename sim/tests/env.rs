@@ -1,0 +1,210 @@
+//! The batched G1 env on the real MuJoCo: rays, terminations, safety filter,
+//! determinism.
+use lpnav_mujoco::Model;
+use lpnav_nav::raygrid::RayGeometry;
+const RAY_ZONES_PER_GROUP: usize = lpnav_proto::messages::RAY_ZONES;
+use lpnav_proto::layout::{BoxObstacle, LayoutFamily};
+use lpnav_sim::env::{Driver, EnvConfig, G1Env, VecEnv};
+use lpnav_sim::robot::GainPreset;
+use lpnav_sim::scene;
+use std::sync::OnceLock;
+
+fn base() -> &'static Model {
+    static M: OnceLock<Model> = OnceLock::new();
+    M.get_or_init(|| scene::load_training_model(16, &std::env::temp_dir().join("lpnav-test-cache")).unwrap())
+}
+
+fn stiff() -> EnvConfig {
+    let mut cfg = EnvConfig::default();
+    cfg.robot.gains = GainPreset::Uniform { kp: 500.0, kd: 10.0 };
+    cfg
+}
+
+/// A single wall 2 m ahead of the spawn, perpendicular to the heading.
+fn wall_env(cfg: &mut EnvConfig, distance: f32) -> G1Env {
+    cfg.family = LayoutFamily::OpenWall;
+    cfg.layouts.wall_distance = [distance, distance];
+    cfg.layouts.wall_offset = [0.0, 0.0];
+    cfg.layouts.wall_length = [6.0, 6.0];
+    cfg.driver = Driver::GoalSeeking;
+    G1Env::new(base(), cfg, 0).unwrap()
+}
+
+#[test]
+fn front_rays_hit_a_known_wall_where_geometry_says() {
+    let mut cfg = stiff();
+    let mut env = wall_env(&mut cfg, 2.0);
+    let zero = [0.0f32; 29];
+    env.step(&zero).unwrap(); // first step takes a fresh reading
+    let layout = env.layout().clone();
+    let wall: BoxObstacle = layout.obstacles[0];
+    let face = wall.center[0] - wall.half_extents[0];
+    assert!((face - 2.0).abs() < 1e-5);
+    let geo = RayGeometry::new(&cfg.nav.sensors.grid, &cfg.nav.sensors.mounts);
+    let s = env.state();
+    let rot = s.base_rot;
+    let range = cfg.nav.sensors.grid.range_m;
+    let rays = *env.rays();
+    let mut checked = 0;
+    for z in 0..RAY_ZONES_PER_GROUP {
+        let d = geo.dirs_base[z];
+        let o = geo.origins_base[0];
+        // Base frame -> world with the pelvis rotation (row-major).
+        let w = |v: [f32; 3]| {
+            let r = rot.map(|x| x as f32);
+            [r[0] * v[0] + r[1] * v[1] + r[2] * v[2], r[3] * v[0] + r[4] * v[1] + r[5] * v[2], r[6] * v[0] + r[7] * v[1] + r[8] * v[2]]
+        };
+        let (dw, ow) = (w(d), w(o));
+        let origin_x = s.base_pos[0] as f32 + ow[0];
+        let origin_z = s.base_pos[2] as f32 + ow[2];
+        let t = (face - origin_x) / dw[0];
+        let hit_z = origin_z + t * dw[2];
+        let expected = if t <= range && hit_z > 0.0 && hit_z < wall.height { t / range } else { 1.0 };
+        assert!((rays[z] - expected).abs() < 2e-3, "zone {z}: got {} expected {expected}", rays[z]);
+        checked += (expected < 1.0) as usize;
+    }
+    assert!(checked > 40, "most front zones should see the wall ({checked})");
+    // Zone 0 is the top-left one: it points up and to the left.
+    let d0 = geo.dirs_base[0];
+    assert!(d0[1] > 0.0 && d0[2] > 0.0, "zone (0,0) = top-left, got {d0:?}");
+    // FOV edge: outermost zone centres sit 45/2 - 45/16 deg off axis.
+    let edge = (d0[1] / d0[0]).atan().to_degrees();
+    assert!((edge - (22.5 - 45.0 / 16.0)).abs() < 0.05, "{edge}");
+    // Side groups see nothing (no side walls in this layout).
+    assert!(rays[64..].iter().all(|&r| r == 1.0));
+}
+
+#[test]
+fn mujoco_rays_agree_with_the_analytic_box_caster() {
+    let mut cfg = stiff();
+    cfg.family = LayoutFamily::Indoor;
+    for seed in 0..5 {
+        cfg.seed = seed;
+        let mut env = G1Env::new(base(), &cfg, 0).unwrap();
+        env.step(&[0.0; 29]).unwrap();
+        let geo = RayGeometry::new(&cfg.nav.sensors.grid, &cfg.nav.sensors.mounts);
+        let s = env.state();
+        let r = s.base_rot.map(|x| x as f32);
+        let rot = [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]];
+        let mut analytic = [0f32; 192];
+        geo.cast_frame(s.base_pos.map(|x| x as f32), &rot, &env.layout().obstacles, cfg.nav.sensors.grid.range_m, &mut analytic);
+        let range = cfg.nav.sensors.grid.range_m;
+        let mut hits = 0;
+        for i in 0..192 {
+            let want = if analytic[i].is_finite() && analytic[i] <= range { analytic[i] / range } else { 1.0 };
+            assert!((env.rays()[i] - want).abs() < 1e-3, "seed {seed} zone {i}: mujoco {} analytic {want}", env.rays()[i]);
+            hits += (want < 1.0) as usize;
+        }
+        assert!(hits > 0, "indoor rooms are visible from the spawn");
+    }
+}
+
+#[test]
+fn rays_update_at_12_hz_with_sample_and_hold() {
+    let mut cfg = stiff();
+    let mut env = wall_env(&mut cfg, 3.0);
+    let mut fresh = 0;
+    let mut prev = *env.rays();
+    let mut gaps = vec![];
+    let mut last = 0;
+    // Sway the arms so the rays change every reading.
+    for k in 1..=50 {
+        let mut a = [0.0f32; 29];
+        a[15] = (k as f32 * 0.7).sin();
+        env.step(&a).unwrap();
+        if *env.rays() != prev {
+            fresh += 1;
+            gaps.push(k - last);
+            last = k;
+            prev = *env.rays();
+        }
+    }
+    assert!((11..=12).contains(&fresh), "50 policy steps (1 s) should see 12 readings, saw {fresh}");
+    assert!(gaps[1..].iter().all(|&g| g == 4 || g == 5), "readings 4-5 steps apart: {gaps:?}");
+}
+
+#[test]
+fn soft_gains_fall_terminates_and_reset_restores_the_nominal_pose() {
+    let cfg = EnvConfig::default();
+    let mut env = G1Env::new(base(), &cfg, 0).unwrap();
+    let q0: Vec<f64> = env.state().joint_pos.clone();
+    let mut ended = None;
+    for k in 0..250 {
+        let info = env.step(&[0.0; 29]).unwrap();
+        if info.done {
+            ended = Some((k, info, env.take_finished().unwrap()));
+            break;
+        }
+    }
+    let (k, info, ep) = ended.expect("an uncontrolled G1 on soft gains falls within 5 s");
+    assert!(!info.timeout, "a fall is not a time-out");
+    assert_eq!(ep.summary.end, lpnav_proto::messages::EpisodeEnd::Fall);
+    assert!(ep.summary.total_reward < -1.0, "is_terminated penalty applies: {}", ep.summary.total_reward);
+    assert!(k > 10, "it should not fall instantly");
+    let s = env.state();
+    assert!((s.base_pos[2] - 0.78).abs() < 0.02, "reset puts the base back at 0.78 m");
+    for (a, b) in s.joint_pos.iter().zip(&q0) {
+        assert!((a - b).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn stiff_gains_stand_five_seconds_and_time_out_is_bootstrappable() {
+    let mut cfg = stiff();
+    cfg.nav.termination.time_limit_s = 5.0;
+    let mut env = G1Env::new(base(), &cfg, 0).unwrap();
+    for k in 0..250 {
+        let info = env.step(&[0.0; 29]).unwrap();
+        if k < 249 {
+            assert!(!info.done, "fell at step {k}");
+        } else {
+            assert!(info.done && info.timeout, "5 s limit ends the episode as a time-out");
+        }
+    }
+    // The critic observation of the time-out state was kept for bootstrapping.
+    assert!(env.terminal_critic_obs.iter().any(|&v| v != 0.0));
+}
+
+#[test]
+fn safety_filter_brakes_before_a_wall() {
+    let mut caps = vec![];
+    for d in [0.5f32, 0.8, 1.2] {
+        let mut cfg = stiff();
+        let mut env = wall_env(&mut cfg, d);
+        env.step(&[0.0; 29]).unwrap();
+        let (raw, filtered, state) = env.command();
+        assert!(raw.speed >= 0.5, "R1 asks to walk at the commanded speed");
+        assert!(state.braking && filtered.speed < raw.speed, "{d} m from a wall the filter must brake: {filtered:?} {state:?}");
+        assert_eq!(filtered.speed, state.speed_cap);
+        caps.push(state.speed_cap);
+    }
+    assert!(caps[0] < 0.1, "half a metre from the wall the robot is stopped: {caps:?}");
+    assert!(caps[0] < caps[1] && caps[1] < caps[2], "the cap falls as the wall nears: {caps:?}");
+    let mut far = stiff();
+    let mut env = wall_env(&mut far, 3.9);
+    env.step(&[0.0; 29]).unwrap();
+    let (raw, filtered, state) = env.command();
+    assert!(!state.braking && filtered.speed == raw.speed, "4 m away nothing brakes: {state:?}");
+}
+
+#[test]
+fn same_seed_same_rollout() {
+    let mut cfg = EnvConfig::default();
+    cfg.family = LayoutFamily::Indoor;
+    cfg.seed = 42;
+    let run = || {
+        let mut v = VecEnv::new(base(), &cfg, 3).unwrap();
+        let mut trace = vec![];
+        for k in 0..60 {
+            let a: Vec<f32> = (0..87).map(|i| ((i * 7 + k) as f32 * 0.1).sin() * 0.5).collect();
+            v.step(&a).unwrap();
+            trace.extend_from_slice(&v.obs);
+            trace.extend_from_slice(&v.rewards);
+        }
+        trace
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a.len(), b.len());
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "rollouts differ");
+    assert!(a.iter().all(|v| v.is_finite()));
+}

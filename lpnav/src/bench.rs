@@ -6,6 +6,7 @@ use lpnav_mujoco::{ffi, Data, Model};
 use lpnav_proto::layout::LayoutFamily;
 use lpnav_sim::layouts::{generate, LayoutConfig, ObstaclePool};
 use lpnav_sim::robot::{GainPreset, RobotConfig, G1};
+use lpnav_sim::env::{EnvConfig, VecEnv};
 use lpnav_sim::scene;
 use std::time::Instant;
 
@@ -76,5 +77,32 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     println!("\ntraining / mesh speed: {:.2}x (target >= 1.2x)", rows[0].steps_per_s / rows[1].steps_per_s);
     println!("load: training {:.3} s (cached .mjb), mesh {:.3} s (XML)", train_load, mesh_load);
+
+    // The full env: rays (12 Hz), state, rewards, terminations, metrics,
+    // observations for actor and critic, resets after falls.
+    let base = scene::load_training_model(16, &cache)?;
+    println!("\n| env (1 env, single thread) | policy steps/s | us/step | raw bound steps/s | env / raw |");
+    println!("|---|---|---|---|---|");
+    let raw_bound = rows[0].steps_per_s / 4.0;
+    for (name, family, stiff) in [
+        ("flat, soft gains (falls, resets)", LayoutFamily::Flat, false),
+        ("open wall, stiff gains (standing)", LayoutFamily::OpenWall, true),
+        ("indoor, stiff gains (standing)", LayoutFamily::Indoor, true),
+    ] {
+        let mut cfg = EnvConfig { family, ..Default::default() };
+        if stiff {
+            cfg.robot.gains = GainPreset::Uniform { kp: 500.0, kd: 10.0 };
+        }
+        let mut env = VecEnv::new(&base, &cfg, 1)?;
+        let steps = (args.seconds / 0.02) as usize;
+        let zero = vec![0.0f32; 29];
+        let t = Instant::now();
+        for _ in 0..steps {
+            env.step(&zero)?;
+        }
+        let rate = steps as f64 / t.elapsed().as_secs_f64();
+        println!("| {name} | {rate:.0} | {:.1} | {raw_bound:.0} | {:.2} |", 1e6 / rate, rate / raw_bound);
+    }
+    println!("\nraw bound = training-model mj_step/s / decimation 4 (target: env >= 0.9 of it)");
     Ok(())
 }

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 mod bench;
 mod demo;
+mod render;
 
 #[derive(Parser)]
 #[command(name = "lpnav", version, about = "Limited-perception humanoid navigation: train, deploy, observe")]
@@ -25,6 +26,8 @@ enum Command {
         /// What to describe: `obs`.
         what: String,
     },
+    /// Top-down PNG of a layout with the robot's path, goal and ray returns.
+    Render(render::RenderArgs),
     /// Plan a layout with the A-star teacher and draw it to a PNG.
     Plan {
         /// Layout spec, TOML or JSON (see configs/layouts/).
@@ -41,6 +44,7 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Demo(args) => demo::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Render(args) => render::run(args),
         Command::Describe { what } => match what.as_str() {
             "obs" => {
                 for layout in lpnav_sim::obs::all() {

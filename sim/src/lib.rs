@@ -26,6 +26,7 @@
 pub mod env;
 pub mod layouts;
 pub mod obs;
+pub mod render;
 pub mod robot;
 pub mod scene;
 pub mod state;

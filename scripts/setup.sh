@@ -136,11 +136,23 @@ fi
 # --- Python venv for the telemetry client example ----------------------------
 if [ "${LPNAV_PYTHON:-0}" = "1" ]; then
   PYVENV="$DEPS/pyvenv"
-  if [ ! -f "$PYVENV/.lpnav-stamp" ]; then
-    log "creating python venv with eclipse-zenoh"
+  # Pinned by version and sha256 (CPython 3.11 manylinux wheels; the zenoh
+  # wheel is abi3). --no-deps: the list is complete (lz4 and zstandard are
+  # mcap's dependencies).
+  PYREQ="$DEPS/pyvenv-requirements.txt"
+  cat >"$PYREQ" <<'REQ'
+eclipse-zenoh==1.10.2 --hash=sha256:cd3c922c9f018568f9c7c8747f1aad81b646f5d8e98cc24bfa4aa160f35cdb96
+mcap==1.6.0 --hash=sha256:7cd37fba2cf51d033f2139ca837d2ed3024dcec3cd9f8ecdf3d4d15930df6e17
+lz4==4.4.5 --hash=sha256:75419bb1a559af00250b8f1360d508444e80ed4b26d9d40ec5b09fe7875cb989
+zstandard==0.26.0 --hash=sha256:419d5f49c3953c9b2989b2bfc105db06e7f0537546384ef0b8be158f5b24adf4
+REQ
+  want=$(sha256sum "$PYREQ" | cut -d' ' -f1)
+  if [ ! -f "$PYVENV/.lpnav-stamp" ] || [ "$(cat "$PYVENV/.lpnav-stamp")" != "$want" ]; then
+    log "creating python venv with eclipse-zenoh and mcap"
+    rm -rf "$PYVENV"
     "$PY" -m venv "$PYVENV"
-    "$PYVENV/bin/pip" install -q "eclipse-zenoh==1.10.2" "mcap==1.2.2"
-    echo ok >"$PYVENV/.lpnav-stamp"
+    "$PYVENV/bin/pip" install -q --no-deps --require-hashes --only-binary=:all: -r "$PYREQ"
+    echo "$want" >"$PYVENV/.lpnav-stamp"
   else
     log "python venv: cached"
   fi

@@ -1,5 +1,256 @@
 //! Actor process: steps N batched G1 envs, runs CPU inference with the
-//! newest weights it has, publishes trajectory and demo chunks and episode
-//! statistics over Zenoh and holds a liveliness token. Lands with the
-//! distributed-PPO issue; the crate is reserved in the workspace so the
-//! layering in ARCHITECTURE.md is fixed from the start.
+//! newest backbone weights it has, and publishes one
+//! [`TrajectoryChunk`] per `steps_per_chunk` steps (tagged with the
+//! behaviour-policy version), episode statistics and decimated telemetry
+//! over Zenoh. It announces itself with a liveliness token and an
+//! [`ActorHello`]; a late joiner fetches the current weights with a query.
+//!
+//! ```no_run
+//! use lpnav_actor::{run_actor, ActorConfig};
+//! use lpnav_bus::{Bus, BusConfig};
+//! use std::sync::{atomic::AtomicBool, Arc};
+//! let bus = Bus::open(&BusConfig::client_of("run-1", "tcp/127.0.0.1:7447"))?;
+//! let stop = Arc::new(AtomicBool::new(false));
+//! let summary = run_actor(&bus, "actor-0", &Default::default(), &ActorConfig::default(), &Default::default(), &stop)?;
+//! println!("{summary:?}");
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+use lpnav_bus::{Bus, BusError};
+use lpnav_model::{to_f32_vec as to_vec, ActorCritic, BackboneActorCritic, BackboneConfig, NamedState};
+use lpnav_proto::messages::{ActorHello, EpisodeStats, EpisodeSummary, Telemetry, TrajectoryChunk, WeightsUpdate};
+use lpnav_ppo::{ChunkRecorder, StepOutcome};
+use lpnav_sim::env::{EnvConfig, VecEnv};
+use lpnav_sim::scene;
+use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use tch::{Device, Tensor};
+
+/// Settings of one actor process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActorConfig {
+    /// Envs this process steps, batched on one thread.
+    pub num_envs: usize,
+    /// libtorch threads for inference. 1: measured here, a 2-thread libtorch
+    /// slowed 5x when another process held one of the two cores.
+    pub torch_threads: usize,
+    /// Steps per env in one trajectory chunk (the paper's 24).
+    pub steps_per_chunk: usize,
+    /// Publish env 0's telemetry every N policy steps (0 = off). 10 gives
+    /// 5 Hz per actor: enough to watch, negligible on the wire.
+    pub telemetry_every: u64,
+    /// How long to wait for the learner's first weights, s.
+    pub weights_timeout_s: f32,
+    /// Name of the policy whose weights this actor follows.
+    pub policy: String,
+    /// After each chunk, wait for weights newer than the ones that produced
+    /// it (on-policy PPO: zero policy lag). Off, the actor keeps stepping
+    /// with the weights it has (more throughput, lag > 0, which the learner
+    /// bounds and measures).
+    pub wait_for_weights: bool,
+    /// Longest wait for new weights in `wait_for_weights` mode, s; then the
+    /// actor goes on with the weights it has (the learner may have dropped
+    /// the chunk, or restarted).
+    pub weights_wait_s: f32,
+}
+
+impl Default for ActorConfig {
+    fn default() -> Self {
+        Self {
+            num_envs: 16,
+            torch_threads: 1,
+            steps_per_chunk: 24,
+            telemetry_every: 10,
+            weights_timeout_s: 60.0,
+            policy: "backbone".into(),
+            wait_for_weights: true,
+            weights_wait_s: 30.0,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ActorError {
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
+    #[error("env: {0}")]
+    Env(#[from] lpnav_sim::env::EnvError),
+    #[error("scene: {0}")]
+    Scene(#[from] lpnav_sim::scene::SceneError),
+    #[error("model: {0}")]
+    Model(#[from] lpnav_model::ModelError),
+    #[error("no weights for `{policy}` arrived within {seconds} s: is the learner running and reachable?")]
+    NoWeights { policy: String, seconds: f32 },
+    #[error("recording a chunk: {0}")]
+    Chunk(#[from] lpnav_ppo::PpoError),
+    #[error("actor id: {0}")]
+    Key(#[from] lpnav_proto::KeyError),
+}
+
+/// What an actor did before it stopped.
+#[derive(Debug, Clone, Default)]
+pub struct ActorSummary {
+    pub chunks: u64,
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub weights_version: u64,
+    pub weights_updates: u64,
+    pub rejected_weights: u64,
+}
+
+fn tensor(data: &[f32], rows: usize, cols: usize) -> Tensor {
+    Tensor::from_slice(data).reshape([rows as i64, cols as i64])
+}
+
+
+/// Runs the actor loop until `stop` is set. Returns what it did.
+pub fn run_actor(
+    bus: &Bus,
+    actor_id: &str,
+    env_cfg: &EnvConfig,
+    cfg: &ActorConfig,
+    model_cfg: &BackboneConfig,
+    stop: &AtomicBool,
+) -> Result<ActorSummary, ActorError> {
+    lpnav_proto::keys::segment("actor id", actor_id)?;
+    lpnav_model::runtime::set_threads(cfg.torch_threads)?;
+    let keys = bus.keys().clone();
+    let base = scene::load_training_model(env_cfg.obstacle_pool, &scene::default_cache_dir())?;
+    let mut envs = VecEnv::new(&base, env_cfg, cfg.num_envs)?;
+    let (n, od, cd) = (envs.len(), envs.obs_dim, envs.critic_dim);
+    let _alive = bus.declare_alive(&keys.alive(actor_id))?;
+    let hello = bus.publisher::<ActorHello>(&keys.hello(actor_id))?;
+    hello.send(&ActorHello {
+        actor_id: actor_id.into(),
+        host: std::env::var("HOSTNAME").unwrap_or_else(|_| "localhost".into()),
+        pid: std::process::id(),
+        num_envs: n as u32,
+        obs_layout: model_cfg.obs_layout.clone(),
+        config_toml: toml_of(env_cfg, cfg),
+    })?;
+    let weights_sub = bus.subscribe::<WeightsUpdate>(&keys.weights(&cfg.policy))?;
+    let traj = bus.publisher::<TrajectoryChunk>(&keys.traj(actor_id))?;
+    let stats = bus.publisher::<EpisodeStats>(&keys.stats(actor_id))?;
+    let telemetry = bus.publisher::<Telemetry>(&keys.telemetry(actor_id))?;
+
+    let mut policy = BackboneActorCritic::new(model_cfg.clone(), Device::Cpu)?;
+    let mut summary = ActorSummary::default();
+    // Late joiner: ask for the current weights, then follow the broadcast.
+    let deadline = Instant::now() + Duration::from_secs_f32(cfg.weights_timeout_s);
+    let first = loop {
+        if let Some(w) = bus.fetch_latest::<WeightsUpdate>(&keys.weights(&cfg.policy), Duration::from_millis(500))? {
+            break w.message;
+        }
+        if let Some(w) = weights_sub.try_recv()? {
+            break w.message;
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(summary);
+        }
+        if Instant::now() > deadline {
+            return Err(ActorError::NoWeights { policy: cfg.policy.clone(), seconds: cfg.weights_timeout_s });
+        }
+    };
+    summary.weights_version = policy.load_weights_update(&first)?;
+
+    let dims = lpnav_model::PolicyDims { obs: od, critic_obs: cd, action: 29 };
+    let (mut rewards, mut dones, mut timeouts, mut timeout_critic) = (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![]);
+    let mut finished: Vec<EpisodeSummary> = vec![];
+    let mut step: u64 = 0;
+    let mut last_chunk_version = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        // Newest weights first: drain the queue, keep the last valid one.
+        // In on-policy mode, block for the version after the last chunk's.
+        let wait_until = (cfg.wait_for_weights && summary.chunks > 0)
+            .then(|| Instant::now() + Duration::from_secs_f32(cfg.weights_wait_s));
+        loop {
+            let next = match wait_until {
+                Some(deadline) if summary.weights_version <= last_chunk_version => {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() || stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    weights_sub.recv_timeout(left.min(Duration::from_millis(100)))?
+                }
+                _ => weights_sub.try_recv()?,
+            };
+            let Some(w) = next else {
+                if wait_until.is_some() && summary.weights_version <= last_chunk_version {
+                    continue;
+                }
+                break;
+            };
+            if w.message.version <= summary.weights_version {
+                continue;
+            }
+            match policy.load_weights_update(&w.message) {
+                Ok(v) => {
+                    summary.weights_version = v;
+                    summary.weights_updates += 1;
+                }
+                Err(e) => {
+                    summary.rejected_weights += 1;
+                    eprintln!("actor {actor_id}: refusing weights v{}: {e}", w.message.version);
+                }
+            }
+        }
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let version = summary.weights_version;
+        last_chunk_version = version;
+        let mut recorder = ChunkRecorder::new(actor_id, version, n, cfg.steps_per_chunk, dims);
+        for _ in 0..cfg.steps_per_chunk {
+            let t0 = Instant::now();
+            let obs = envs.obs.clone();
+            let critic = envs.critic_obs.clone();
+            let act = policy.act(&tensor(&obs, n, od), &tensor(&critic, n, cd));
+            envs.step(&to_vec(&act.action)?)?;
+            timeout_critic.clear();
+            for i in 0..n {
+                rewards[i] = envs.rewards[i];
+                dones[i] = envs.dones[i] as u8 as f32;
+                timeouts[i] = envs.timeouts[i] as u8 as f32;
+                if envs.timeouts[i] {
+                    timeout_critic.extend_from_slice(&envs.envs[i].terminal_critic_obs);
+                }
+            }
+            let outcome = StepOutcome { rewards: &rewards, dones: &dones, timeouts: &timeouts, timeout_critic_obs: &timeout_critic };
+            recorder.record(&obs, &critic, &act, &outcome)?;
+            for (_, f) in envs.finished.drain(..) {
+                finished.push(f.summary);
+            }
+            step += 1;
+            if cfg.telemetry_every > 0 && step % cfg.telemetry_every == 0 {
+                let us = t0.elapsed().as_secs_f32() * 1e6;
+                telemetry.send(&envs.envs[0].telemetry(step, version, 0, us))?;
+            }
+        }
+        let chunk = recorder.finish(&to_vec(&policy.action_std())?, &envs.critic_obs)?;
+        traj.send(&chunk)?;
+        summary.chunks += 1;
+        summary.env_steps += (n * cfg.steps_per_chunk) as u64;
+        summary.episodes += finished.len() as u64;
+        stats.send(&EpisodeStats {
+            actor_id: actor_id.into(),
+            policy_version: version,
+            env_steps: summary.env_steps,
+            episodes: std::mem::take(&mut finished),
+            curriculum: vec![
+                ("v_max".into(), envs.curriculum.v_max()),
+                ("level".into(), envs.curriculum.level() as f32),
+            ],
+        })?;
+    }
+    Ok(summary)
+}
+
+fn toml_of(env: &EnvConfig, actor: &ActorConfig) -> String {
+    #[derive(Serialize)]
+    struct Resolved<'a> {
+        env: &'a EnvConfig,
+        actor: &'a ActorConfig,
+    }
+    toml::to_string(&Resolved { env, actor }).unwrap_or_default()
+}

@@ -63,6 +63,10 @@ pub struct EnvConfig {
     pub robot: RobotConfig,
     pub layouts: LayoutConfig,
     pub nav: NavConfig,
+    /// The A-star teacher's grid and route settings: they define the
+    /// nominal route length L_obj of navigation episodes and which layouts
+    /// count as reachable.
+    pub teacher: lpnav_teacher::TeacherConfig,
 }
 
 impl Default for EnvConfig {
@@ -80,6 +84,7 @@ impl Default for EnvConfig {
             robot: RobotConfig::default(),
             layouts: LayoutConfig::default(),
             nav: NavConfig::default(),
+            teacher: lpnav_teacher::TeacherConfig::default(),
         }
     }
 }
@@ -149,6 +154,8 @@ pub struct G1Env {
     rng: NavRng,
     layout: LayoutSpec,
     layout_seed: u64,
+    /// L_obj of this episode's layout (None: straight line).
+    route_length: Option<f32>,
     episode: u64,
     state: RobotState,
     targets: Vec<f64>,
@@ -206,6 +213,7 @@ impl G1Env {
             rng: NavRng::seed_from_u64(seed),
             layout: layouts::generate(&cfg.layouts, cfg.family, seed),
             layout_seed: seed,
+            route_length: None,
             episode: 0,
             state: RobotState::default(),
             targets: vec![0.0; 29],
@@ -242,7 +250,9 @@ impl G1Env {
         let stride = 1_000_003u64; // distinct layout streams per env
         self.layout_seed = self.cfg.seed.wrapping_add(self.index as u64).wrapping_add(stride.wrapping_mul(self.episode));
         self.episode += 1;
-        self.layout = layouts::generate(&self.cfg.layouts, self.cfg.family, self.layout_seed);
+        let (layout, route_length) = layouts::generate_reachable(&self.cfg.layouts, self.cfg.family, self.layout_seed, &self.cfg.teacher);
+        self.layout = layout;
+        self.route_length = route_length;
         let sp = self.layout.spawn;
         self.g1.reset_pose(&self.model, &mut self.data, sp.x as f64, sp.y as f64, sp.yaw as f64);
         self.pool.apply(&mut self.model, &mut self.data, &self.layout)?;
@@ -263,7 +273,7 @@ impl G1Env {
             start: [sp.x, sp.y],
             goal: self.layout.goal,
             commanded_speed_mps: self.nav_speed,
-            route_length_m: None,
+            route_length_m: self.route_length,
         };
         self.metrics = EpisodeMetrics::new(&self.cfg.nav.metrics, spec)?;
         self.update_command(None);
@@ -299,18 +309,10 @@ impl G1Env {
     pub fn episode_time(&self) -> f32 {
         self.time_s
     }
-    /// Replaces the current episode's nominal route length (the teacher's
-    /// A-star length, once planned).
-    pub fn set_route_length(&mut self, metres: f32) -> Result<(), EnvError> {
-        let sp = self.layout.spawn;
-        let spec = EpisodeSpec {
-            start: [sp.x, sp.y],
-            goal: self.layout.goal,
-            commanded_speed_mps: self.nav_speed,
-            route_length_m: Some(metres),
-        };
-        self.metrics = EpisodeMetrics::new(&self.cfg.nav.metrics, spec)?;
-        Ok(())
+    /// The nominal obstacle-aware route length L_obj of this episode (the
+    /// teacher's A-star length; None where the straight line is the route).
+    pub fn route_length(&self) -> Option<f32> {
+        self.route_length
     }
 
     /// The command the backbone receives next: `raw` overrides the driver
@@ -593,6 +595,41 @@ impl VecEnv {
         for (i, env) in self.envs.iter().enumerate() {
             env.write_actor_obs(&mut self.obs[i * o..(i + 1) * o]);
             env.write_critic_obs(&mut self.critic_obs[i * c..(i + 1) * c]);
+        }
+    }
+}
+
+impl G1Env {
+    /// One telemetry record of this env's current step (the same message a
+    /// deployed robot publishes).
+    pub fn telemetry(&self, step: u64, backbone_version: u64, planner_version: u64, compute_us: f32) -> lpnav_proto::messages::Telemetry {
+        let s = &self.state;
+        let pose = self.pose();
+        let goal_body = lpnav_nav::angles::world_to_body(pose, self.layout.goal);
+        let (raw, _, _) = self.command();
+        lpnav_proto::messages::Telemetry {
+            time_s: self.time_s as f64,
+            step,
+            base_pos: f32s(s.base_pos),
+            base_quat: s.base_quat.map(|v| v as f32),
+            base_lin_vel: f32s(s.lin_vel_body),
+            base_ang_vel: f32s(s.ang_vel_body),
+            yaw: pose.yaw,
+            cmd_goal: raw,
+            cmd_planner: raw,
+            cmd_filtered: self.cmd,
+            filter: self.filter_state,
+            rays: self.sensor.held().to_vec(),
+            goal_body,
+            goal_world: self.layout.goal,
+            contact_brush: s.body_obstacle_contact || s.foot_obstacle_contact,
+            hard_collision: s.obstacle_force as f32 > self.cfg.nav.termination.hard_collision_force_n,
+            foot_contacts: s.foot_contact,
+            backbone_version,
+            planner_version,
+            loop_compute_us: compute_us,
+            loop_period_us: self.cfg.policy_dt() * 1e6,
+            mode: "train".into(),
         }
     }
 }

@@ -10,8 +10,6 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LayoutConfig {
-    /// Task family generated at reset.
-    pub family: LayoutFamily,
     /// Open wall: distance from spawn to the wall's near face. 2.5-4 m gives
     /// the ToF groups (4 m range) time to see the wall while walking at up to 1.2 m/s.
     pub wall_distance: [f32; 2],
@@ -37,7 +35,6 @@ pub struct LayoutConfig {
 impl Default for LayoutConfig {
     fn default() -> Self {
         Self {
-            family: LayoutFamily::Flat,
             wall_distance: [2.5, 4.0],
             wall_length: [2.0, 4.0],
             wall_offset: [-0.6, 0.6],
@@ -140,6 +137,30 @@ pub fn generate(cfg: &LayoutConfig, family: LayoutFamily, seed: u64) -> LayoutSp
                 }
             }
             LayoutSpec { family, seed, bounds: [-hx - 0.5, -hy - 0.5, hx + 0.5, hy + 0.5], obstacles, spawn, goal }
+        }
+    }
+}
+
+/// [`generate`], then drops clutter boxes (last placed first) until the
+/// teacher's A-star finds a route from spawn to goal. Returns the layout and
+/// the nominal route length L_obj (None for obstacle-free layouts, whose
+/// route is the straight line). Room walls and the open wall are never
+/// dropped: a layout whose structure blocks the goal is a generator bug and
+/// is returned with `None`.
+pub fn generate_reachable(cfg: &LayoutConfig, family: LayoutFamily, seed: u64, teacher: &lpnav_teacher::TeacherConfig) -> (LayoutSpec, Option<f32>) {
+    let mut layout = generate(cfg, family, seed);
+    if layout.obstacles.is_empty() || family == LayoutFamily::Rough {
+        return (layout, None);
+    }
+    // Indoor: 4 room walls and the central wall are structure.
+    let structure = if family == LayoutFamily::Indoor { 5 } else { layout.obstacles.len() };
+    loop {
+        match lpnav_teacher::Teacher::new(teacher.clone(), &layout) {
+            Ok(t) => return (layout, Some(t.route_length())),
+            Err(_) if layout.obstacles.len() > structure => {
+                layout.obstacles.pop();
+            }
+            Err(_) => return (layout, None),
         }
     }
 }

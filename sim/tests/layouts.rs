@@ -66,3 +66,20 @@ fn layouts_move_the_pool_and_rays_see_them() {
     big.obstacles = vec![big.obstacles[0]; 17];
     assert!(pool.apply(&mut model, &mut data, &big).unwrap_err().to_string().contains("obstacle_pool"));
 }
+
+#[test]
+fn navigation_layouts_are_reachable_with_an_obstacle_aware_route_length() {
+    let cfg = LayoutConfig::default();
+    let teacher = lpnav_teacher::TeacherConfig::default();
+    for family in [LayoutFamily::OpenWall, LayoutFamily::Indoor] {
+        for seed in 0..30 {
+            let (layout, route) = lpnav_sim::layouts::generate_reachable(&cfg, family, seed, &teacher);
+            let l_obj = route.unwrap_or_else(|| panic!("{family:?} seed {seed} has no route"));
+            let straight = ((layout.goal[0] - layout.spawn.x).powi(2) + (layout.goal[1] - layout.spawn.y).powi(2)).sqrt();
+            assert!(l_obj >= straight - 1e-3, "{family:?} seed {seed}: route {l_obj} shorter than the straight line {straight}");
+            if family == LayoutFamily::OpenWall {
+                assert!(l_obj > straight + 0.05, "the wall forces a detour: {l_obj} vs {straight}");
+            }
+        }
+    }
+}

@@ -1,0 +1,122 @@
+//! Latest-value broadcast: a publisher that also answers queries on its key
+//! with the last message it sent, so a process that joins late (an actor
+//! started after the learner's last weights broadcast) fetches the current
+//! value with one `get` instead of waiting for the next broadcast.
+use crate::error::BusError;
+use crate::pubsub::Publisher;
+use lpnav_proto::envelope::{self, Envelope, WireMessage};
+use lpnav_proto::DecodeError;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use zenoh::bytes::ZBytes;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::query::Reply;
+use zenoh::Wait;
+
+/// Publishes `M` on a key and serves the newest one to queries on that key.
+pub struct LatestPublisher<M> {
+    publisher: Publisher<M>,
+    latest: Arc<Mutex<Option<ZBytes>>>,
+    _queryable: zenoh::query::Queryable<()>,
+}
+
+impl<M: WireMessage> LatestPublisher<M> {
+    pub(crate) fn declare(session: &zenoh::Session, publisher: Publisher<M>) -> Result<Self, BusError> {
+        let latest: Arc<Mutex<Option<ZBytes>>> = Arc::default();
+        let served = Arc::clone(&latest);
+        let key = publisher.key().to_string();
+        let reply_key = key.clone();
+        let queryable = session
+            .declare_queryable(key.clone())
+            .callback(move |query| {
+                let value = served.lock().unwrap_or_else(|p| p.into_inner()).clone();
+                // Nothing sent yet: no reply, so the asker sees "no value".
+                if let Some(bytes) = value {
+                    if let Err(e) = query.reply(reply_key.clone(), bytes).wait() {
+                        eprintln!("lpnav-bus: answering a query for the latest value of `{reply_key}`: {e}");
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| BusError::Declare { what: "queryable", key, reason: e.to_string() })?;
+        Ok(Self { publisher, latest, _queryable: queryable })
+    }
+
+    pub fn key(&self) -> &str {
+        self.publisher.key()
+    }
+
+    /// Broadcasts `message` and keeps it as the value served to late joiners.
+    pub fn send(&self, message: &M) -> Result<u64, BusError> {
+        let (seq, bytes) = self.publisher.encode(message)?;
+        let bytes = ZBytes::from(bytes);
+        // Store first: a joiner that queries right after receiving nothing
+        // must still find this value.
+        *self.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(bytes.clone());
+        self.publisher.raw().send(bytes)?;
+        Ok(seq)
+    }
+}
+
+/// Picks the newest decodable reply (several servers may answer).
+fn pick_newest<M: WireMessage>(
+    key_expr: &str,
+    payloads: impl Iterator<Item = Vec<u8>>,
+) -> Result<Option<Envelope<M>>, BusError> {
+    let mut best: Option<Envelope<M>> = None;
+    let mut first_error: Option<DecodeError> = None;
+    for bytes in payloads {
+        match envelope::decode::<M>(&bytes) {
+            Ok(env) => {
+                if best.as_ref().is_none_or(|b| env.header.timestamp_ns > b.header.timestamp_ns) {
+                    best = Some(env);
+                }
+            }
+            Err(e) => {
+                eprintln!("lpnav-bus: skipping an undecodable reply on `{key_expr}`: {e}");
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    match (best, first_error) {
+        (None, Some(source)) => Err(BusError::Decode { key: key_expr.into(), source }),
+        (best, _) => Ok(best),
+    }
+}
+
+fn reply_payloads(replies: &FifoChannelHandler<Reply>) -> Vec<Vec<u8>> {
+    // The channel ends when the query completes (all answered or timed out).
+    replies.iter().filter_map(|r| r.result().ok().map(|s| s.payload().to_bytes().into_owned())).collect()
+}
+
+pub(crate) fn fetch_latest<M: WireMessage>(
+    session: &zenoh::Session,
+    key_expr: &str,
+    timeout: Duration,
+) -> Result<Option<Envelope<M>>, BusError> {
+    let replies = session
+        .get(key_expr.to_string())
+        .timeout(timeout)
+        .wait()
+        .map_err(|e| BusError::Query { key: key_expr.into(), reason: e.to_string() })?;
+    pick_newest(key_expr, reply_payloads(&replies).into_iter())
+}
+
+pub(crate) async fn fetch_latest_async<M: WireMessage>(
+    session: &zenoh::Session,
+    key_expr: &str,
+    timeout: Duration,
+) -> Result<Option<Envelope<M>>, BusError> {
+    let replies = session
+        .get(key_expr.to_string())
+        .timeout(timeout)
+        .await
+        .map_err(|e| BusError::Query { key: key_expr.into(), reason: e.to_string() })?;
+    let mut payloads = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            payloads.push(sample.payload().to_bytes().into_owned());
+        }
+    }
+    pick_newest(key_expr, payloads.into_iter())
+}

@@ -1,0 +1,204 @@
+//! lpnav's Zenoh layer, used by every process (actors, learner, distiller,
+//! deploy runtime, telemetry tools).
+//!
+//! A [`Bus`] is one Zenoh session opened from a [`BusConfig`]. On it:
+//!
+//! - [`Bus::publisher`] / [`Bus::subscribe`]: typed pub/sub of
+//!   [`lpnav_proto`] envelopes, reliable with blocking congestion control,
+//!   per-sender sequence numbers, and non-fatal counting of undecodable
+//!   input (see [`pubsub`]);
+//! - [`Bus::raw_publisher`] / [`Bus::raw_subscriber`]: bytes as they are
+//!   (recorder, replay, generic tools);
+//! - [`Bus::declare_alive`], [`Bus::watch_alive`], [`Bus::alive_now`]:
+//!   liveliness tokens of live actors;
+//! - [`Bus::latest_publisher`] / [`Bus::fetch_latest`]: broadcast a value and
+//!   serve the newest one to late joiners (current weights).
+//!
+//! The API is blocking (it uses Zenoh's own runtime, so it works from plain
+//! threads such as an actor's simulation loop and from tokio's multi-thread
+//! runtime); `*_async` variants exist for the calls that wait on the network.
+//! Zenoh refuses tokio's current-thread scheduler, async or not: async
+//! callers use `flavor = "multi_thread"` (one worker thread is enough).
+//!
+//! ```
+//! use lpnav_bus::{free_loopback_endpoint, Bus, BusConfig};
+//! use lpnav_proto::messages::NavGoal;
+//! use std::time::Duration;
+//!
+//! // Two peers on 127.0.0.1: one listens, the other connects to it.
+//! let endpoint = free_loopback_endpoint().unwrap();
+//! let robot = Bus::open(&BusConfig::loopback("doc", &[endpoint.as_str()], &[])).unwrap();
+//! let operator = Bus::open(&BusConfig::loopback("doc", &[], &[endpoint.as_str()])).unwrap();
+//!
+//! let goals = robot.subscribe::<NavGoal>(&robot.keys().goal()).unwrap();
+//! let publisher = operator.publisher::<NavGoal>(&operator.keys().goal()).unwrap();
+//! let goal = NavGoal { goal_body: [2.0, 0.0], speed: 0.8, stamp_ns: 0 };
+//! // Subscriptions propagate asynchronously: resend until the first arrives.
+//! let received = loop {
+//!     publisher.send(&goal).unwrap();
+//!     if let Some(env) = goals.recv_timeout(Duration::from_millis(100)).unwrap() {
+//!         break env;
+//!     }
+//! };
+//! assert_eq!(received.message, goal);
+//! assert_eq!(received.header.run_id, "doc");
+//! ```
+pub mod config;
+pub mod error;
+pub mod latest;
+pub mod liveliness;
+pub mod pubsub;
+
+pub use config::{free_loopback_endpoint, BusConfig, Mode, LOCAL_HUB_ENDPOINT};
+pub use error::BusError;
+pub use latest::LatestPublisher;
+pub use liveliness::{AliveEvent, AliveToken, AliveWatcher};
+pub use pubsub::{decode_error_class, Publisher, RawPublisher, RawSample, RawSubscriber, Subscriber, SubscriberStats};
+
+use lpnav_proto::envelope::{Envelope, WireMessage};
+use lpnav_proto::keys::Keys;
+use std::time::Duration;
+use zenoh::Wait;
+
+/// One process's Zenoh session plus the ids it stamps into headers.
+pub struct Bus {
+    session: zenoh::Session,
+    config: BusConfig,
+    keys: Keys,
+}
+
+impl Bus {
+    /// Opens the session, blocking until Zenoh has started (listeners bound;
+    /// connections to peers that are not up yet continue in the background).
+    pub fn open(config: &BusConfig) -> Result<Bus, BusError> {
+        let zenoh_config = config.to_zenoh()?;
+        let session = zenoh::open(zenoh_config)
+            .wait()
+            .map_err(|e| BusError::Open { config: config.describe(), reason: e.to_string() })?;
+        Self::assemble(session, config)
+    }
+
+    /// [`Bus::open`] for async code.
+    pub async fn open_async(config: &BusConfig) -> Result<Bus, BusError> {
+        let zenoh_config = config.to_zenoh()?;
+        let session = zenoh::open(zenoh_config)
+            .await
+            .map_err(|e| BusError::Open { config: config.describe(), reason: e.to_string() })?;
+        Self::assemble(session, config)
+    }
+
+    fn assemble(session: zenoh::Session, config: &BusConfig) -> Result<Bus, BusError> {
+        let keys = Keys::new(&config.run_id)
+            .map_err(|e| BusError::InvalidConfig { field: "run_id", reason: e.to_string() })?;
+        Ok(Bus { session, config: config.clone(), keys })
+    }
+
+    /// The keys of this bus's run (`lpnav/<run_id>/...`).
+    pub fn keys(&self) -> &Keys {
+        &self.keys
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.config.run_id
+    }
+
+    pub fn sender_id(&self) -> &str {
+        &self.config.sender_id
+    }
+
+    pub fn config(&self) -> &BusConfig {
+        &self.config
+    }
+
+    /// The underlying Zenoh session, for what this crate does not wrap.
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    /// Zenoh id of this session (hex), for logs.
+    pub fn zenoh_id(&self) -> String {
+        self.session.zid().to_string()
+    }
+
+    /// A typed publisher on `key`, headers stamped with this bus's run and
+    /// sender ids and sequence numbers from 0.
+    pub fn publisher<M: WireMessage>(&self, key: &str) -> Result<Publisher<M>, BusError> {
+        self.publisher_as(key, &self.config.sender_id)
+    }
+
+    /// Like [`Bus::publisher`] with another sender id (one process publishing
+    /// several streams, e.g. telemetry of each env).
+    pub fn publisher_as<M: WireMessage>(&self, key: &str, sender_id: &str) -> Result<Publisher<M>, BusError> {
+        Ok(Publisher::new(self.raw_publisher(key)?, &self.config.run_id, sender_id))
+    }
+
+    pub fn raw_publisher(&self, key: &str) -> Result<RawPublisher, BusError> {
+        RawPublisher::declare(&self.session, key)
+    }
+
+    /// Typed subscription with Zenoh's default queue (256 messages).
+    pub fn subscribe<M: WireMessage>(&self, key_expr: &str) -> Result<Subscriber<M>, BusError> {
+        Ok(Subscriber::new(RawSubscriber::declare(&self.session, key_expr, None)?))
+    }
+
+    /// Typed subscription queueing at most `capacity` messages before the
+    /// senders are held back (bounds memory for multi-MB messages).
+    pub fn subscribe_bounded<M: WireMessage>(&self, key_expr: &str, capacity: usize) -> Result<Subscriber<M>, BusError> {
+        Ok(Subscriber::new(RawSubscriber::declare(&self.session, key_expr, Some(capacity))?))
+    }
+
+    pub fn raw_subscriber(&self, key_expr: &str) -> Result<RawSubscriber, BusError> {
+        RawSubscriber::declare(&self.session, key_expr, None)
+    }
+
+    pub fn raw_subscriber_bounded(&self, key_expr: &str, capacity: usize) -> Result<RawSubscriber, BusError> {
+        RawSubscriber::declare(&self.session, key_expr, Some(capacity))
+    }
+
+    /// Declares a liveliness token on `key` (e.g. `keys().alive(actor)`).
+    pub fn declare_alive(&self, key: &str) -> Result<AliveToken, BusError> {
+        AliveToken::declare(&self.session, key)
+    }
+
+    /// Watches tokens on `key_expr` (e.g. `keys().alive_all()`).
+    pub fn watch_alive(&self, key_expr: &str) -> Result<AliveWatcher, BusError> {
+        AliveWatcher::declare(&self.session, key_expr)
+    }
+
+    /// Keys of the tokens alive now, sorted, waiting at most `timeout`.
+    pub fn alive_now(&self, key_expr: &str, timeout: Duration) -> Result<Vec<String>, BusError> {
+        liveliness::alive_now(&self.session, key_expr, timeout)
+    }
+
+    pub async fn alive_now_async(&self, key_expr: &str, timeout: Duration) -> Result<Vec<String>, BusError> {
+        liveliness::alive_now_async(&self.session, key_expr, timeout).await
+    }
+
+    /// A publisher on `key` that also serves its newest message to queries.
+    pub fn latest_publisher<M: WireMessage>(&self, key: &str) -> Result<LatestPublisher<M>, BusError> {
+        LatestPublisher::declare(&self.session, self.publisher(key)?)
+    }
+
+    /// Asks the latest-value servers on `key_expr` for their value; the newest
+    /// decodable answer, or `None` if nobody answered within `timeout`.
+    pub fn fetch_latest<M: WireMessage>(&self, key_expr: &str, timeout: Duration) -> Result<Option<Envelope<M>>, BusError> {
+        latest::fetch_latest(&self.session, key_expr, timeout)
+    }
+
+    pub async fn fetch_latest_async<M: WireMessage>(
+        &self,
+        key_expr: &str,
+        timeout: Duration,
+    ) -> Result<Option<Envelope<M>>, BusError> {
+        latest::fetch_latest_async(&self.session, key_expr, timeout).await
+    }
+
+    /// Closes the session: tokens are withdrawn, subscriptions end.
+    pub fn close(self) -> Result<(), BusError> {
+        self.session.close().wait().map_err(|e| BusError::Close { reason: e.to_string() })
+    }
+
+    pub async fn close_async(self) -> Result<(), BusError> {
+        self.session.close().await.map_err(|e| BusError::Close { reason: e.to_string() })
+    }
+}

@@ -1,0 +1,1 @@
+fn main() { lpnav_build::emit_runpath(); }

@@ -1,0 +1,332 @@
+use crate::curves::ScalarLog;
+use crate::rundir::RunDir;
+use indicatif::{ProgressBar, ProgressStyle};
+use lpnav_bus::{AliveEvent, Bus, BusError};
+use lpnav_model::{BackboneActorCritic, BackboneConfig, NamedState};
+use lpnav_ppo::{Ppo, PpoConfig, UpdateStats};
+use lpnav_proto::messages::{EpisodeStats, TrajectoryChunk, WeightsUpdate};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use tch::Device;
+
+/// Settings of the learner process (PPO's own are in [`PpoConfig`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LearnerConfig {
+    /// Chunks per update; 0 = one chunk from every live actor.
+    pub chunks_per_update: usize,
+    /// Longest wait for a full batch, s; then train on what arrived (at
+    /// least `min_chunks`). Keeps the learner going when an actor leaves.
+    pub batch_timeout_s: f32,
+    /// Fewest chunks an update runs on.
+    pub min_chunks: usize,
+    /// Drop chunks whose behaviour policy is more than this many versions
+    /// old (PPO's ratio corrects small lags; large ones only add noise).
+    pub max_policy_lag: u64,
+    /// Stop after this many iterations (0 = until stopped).
+    pub iterations: u64,
+    /// Write a checkpoint every N iterations (and always at the end).
+    pub checkpoint_every: u64,
+    /// libtorch threads. 1 by default: `lpnav train` runs actors beside the
+    /// learner, and a 2-thread update slowed 5x when another process held a core.
+    pub torch_threads: usize,
+    /// `cpu` or `cuda` (`cuda:N`).
+    pub device: String,
+    /// Seed of the network initialisation.
+    pub seed: u64,
+    /// Name of the policy the weights are broadcast as.
+    pub policy: String,
+    /// Redraw `curves.png` every N iterations.
+    pub plot_every: u64,
+    /// Show a progress bar (off in tests and when stderr is not a terminal).
+    pub progress: bool,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        Self {
+            chunks_per_update: 0,
+            batch_timeout_s: 30.0,
+            min_chunks: 1,
+            max_policy_lag: 4,
+            iterations: 0,
+            checkpoint_every: 25,
+            torch_threads: 1,
+            device: "cpu".into(),
+            seed: 0,
+            policy: "backbone".into(),
+            plot_every: 5,
+            progress: true,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
+    #[error("model: {0}")]
+    Model(#[from] lpnav_model::ModelError),
+    #[error("ppo: {0}")]
+    Ppo(#[from] lpnav_ppo::PpoError),
+    #[error("writing {path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("device `{0}` is not available (built without CUDA, or no GPU); use `cpu`")]
+    Device(String),
+    #[error("--resume: no checkpoint in {0}")]
+    NothingToResume(String),
+}
+
+/// Policy lag (learner version minus behaviour version) of every sample trained on.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LagHistogram {
+    /// Samples by lag.
+    pub counts: BTreeMap<u64, u64>,
+    /// Chunks dropped for exceeding `max_policy_lag`.
+    pub dropped_chunks: u64,
+    /// Samples in those chunks.
+    pub dropped_samples: u64,
+}
+
+impl LagHistogram {
+    pub fn mean(&self) -> f64 {
+        let n: u64 = self.counts.values().sum();
+        if n == 0 {
+            return 0.0;
+        }
+        self.counts.iter().map(|(l, c)| (*l * *c) as f64).sum::<f64>() / n as f64
+    }
+    pub fn render(&self) -> String {
+        let total: u64 = self.counts.values().sum::<u64>().max(1);
+        let mut s = String::new();
+        for (lag, count) in &self.counts {
+            let share = *count as f64 / total as f64;
+            s.push_str(&format!("  lag {lag:>2}: {:>9} samples {:>5.1}% {}\n", count, 100.0 * share, "#".repeat((share * 40.0) as usize)));
+        }
+        s.push_str(&format!("  dropped: {} chunks ({} samples)\n", self.dropped_chunks, self.dropped_samples));
+        s
+    }
+}
+
+/// What a learner run did.
+#[derive(Debug, Clone, Default)]
+pub struct LearnerSummary {
+    pub first_iteration: u64,
+    pub iterations: u64,
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub lag: LagHistogram,
+    pub last_stats: Option<UpdateStats>,
+    pub actors_seen: BTreeSet<String>,
+    pub wall_s: f64,
+    pub final_checkpoint: Option<std::path::PathBuf>,
+}
+
+fn device_of(name: &str) -> Result<Device, LearnerError> {
+    match name {
+        "cpu" => Ok(Device::Cpu),
+        "cuda" if tch::Cuda::is_available() => Ok(Device::Cuda(0)),
+        n if n.starts_with("cuda:") && tch::Cuda::is_available() => {
+            n[5..].parse().map(Device::Cuda).map_err(|_| LearnerError::Device(n.into()))
+        }
+        other => Err(LearnerError::Device(other.into())),
+    }
+}
+
+/// Runs the learner until `stop` is set or `cfg.iterations` are done.
+pub fn run_learner(
+    bus: &Bus,
+    dir: &RunDir,
+    cfg: &LearnerConfig,
+    ppo_cfg: &PpoConfig,
+    model_cfg: &BackboneConfig,
+    resume: bool,
+    stop: &AtomicBool,
+) -> Result<LearnerSummary, LearnerError> {
+    lpnav_model::runtime::set_threads(cfg.torch_threads)?;
+    // Denormal ratios made a PPO update 3.4x slower here: flush them to zero.
+    lpnav_model::runtime::enable_flush_to_zero();
+    tch::manual_seed(cfg.seed as i64);
+    let device = device_of(&cfg.device)?;
+    let model = BackboneActorCritic::new(model_cfg.clone(), device)?;
+    // The behaviour log-probabilities in a chunk were computed with the
+    // normaliser the actor had. Folding the batch into the statistics before
+    // the update would change every ratio before a single gradient step (KL
+    // in the tens on the first batch), so the learner folds it in *after*
+    // the update: the new statistics travel with the next weights.
+    let normalize_after = ppo_cfg.update_normalizers;
+    let mut ppo = Ppo::new(model, PpoConfig { update_normalizers: false, ..ppo_cfg.clone() })?;
+    let mut summary = LearnerSummary::default();
+    if resume {
+        let (_, path) = dir.latest_checkpoint().ok_or_else(|| LearnerError::NothingToResume(dir.root.display().to_string()))?;
+        ppo.load_checkpoint(&path)?;
+    }
+    summary.first_iteration = ppo.version();
+    let io = |path: &std::path::Path| {
+        let p = path.display().to_string();
+        move |source| LearnerError::Io { path: p, source }
+    };
+    let mut log = ScalarLog::open(&dir.scalars(), resume).map_err(io(&dir.scalars()))?;
+
+    let keys = bus.keys().clone();
+    let weights = bus.latest_publisher::<WeightsUpdate>(&keys.weights(&cfg.policy))?;
+    let chunks = bus.subscribe::<TrajectoryChunk>(&keys.traj_all())?;
+    let stats = bus.subscribe::<EpisodeStats>(&keys.stats_all())?;
+    let alive = bus.watch_alive(&keys.alive_all())?;
+    let mut live: BTreeSet<String> = bus
+        .alive_now(&keys.alive_all(), Duration::from_millis(300))?
+        .into_iter()
+        .map(|k| lpnav_proto::keys::leaf(&k).to_string())
+        .collect();
+    weights.send(&ppo.model().to_weights_update(&cfg.policy, ppo.version())?)?;
+
+    let bar = if cfg.progress { ProgressBar::new(cfg.iterations) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} iter {pos}/{len} {elapsed_precise} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    bar.set_position(ppo.version());
+    let started = Instant::now();
+    let mut rewards: Vec<f32> = vec![];
+    let mut lengths: Vec<f32> = vec![];
+    let mut tracking: Vec<f32> = vec![];
+    let mut pending: Vec<TrajectoryChunk> = vec![];
+    let mut env_steps_window = 0u64;
+    let mut window_start = Instant::now();
+    let mut last_checkpoint_version = ppo.version();
+
+    'outer: while !stop.load(Ordering::Relaxed) && (cfg.iterations == 0 || ppo.version() < cfg.iterations) {
+        // 1. Assemble a batch: K chunks, or one from each live actor.
+        let deadline = Instant::now() + Duration::from_secs_f32(cfg.batch_timeout_s);
+        let mut from: BTreeSet<String> = pending.iter().map(|c| c.actor_id.clone()).collect();
+        loop {
+            while let Some(ev) = alive.try_recv()? {
+                let id = lpnav_proto::keys::leaf(ev.key()).to_string();
+                match ev {
+                    AliveEvent::Joined(_) => live.insert(id),
+                    AliveEvent::Left(_) => live.remove(&id),
+                };
+            }
+            while let Some(s) = stats.try_recv()? {
+                summary.actors_seen.insert(s.message.actor_id.clone());
+                for e in &s.message.episodes {
+                    rewards.push(e.total_reward);
+                    lengths.push(e.length_steps as f32);
+                    if let Some((_, v)) = e.reward_terms.iter().find(|(n, _)| n == "track_goal_velocity") {
+                        tracking.push(*v);
+                    }
+                }
+                summary.episodes += s.message.episodes.len() as u64;
+            }
+            let target = if cfg.chunks_per_update > 0 { cfg.chunks_per_update } else { live.len().max(1) };
+            let full = if cfg.chunks_per_update > 0 {
+                pending.len() >= target
+            } else {
+                live.iter().all(|a| from.contains(a)) && !pending.is_empty()
+            };
+            if full || (Instant::now() > deadline && pending.len() >= cfg.min_chunks) {
+                break;
+            }
+            if stop.load(Ordering::Relaxed) {
+                break 'outer;
+            }
+            if let Some(c) = chunks.recv_timeout(Duration::from_millis(50))? {
+                let c = c.message;
+                let lag = ppo.version().saturating_sub(c.policy_version);
+                let samples = (c.num_envs * c.num_steps) as u64;
+                summary.actors_seen.insert(c.actor_id.clone());
+                if lag > cfg.max_policy_lag {
+                    summary.lag.dropped_chunks += 1;
+                    summary.lag.dropped_samples += samples;
+                    continue;
+                }
+                from.insert(c.actor_id.clone());
+                pending.push(c);
+            }
+        }
+        // 2. PPO on it.
+        let batch: Vec<TrajectoryChunk> = std::mem::take(&mut pending);
+        for c in &batch {
+            let lag = ppo.version().saturating_sub(c.policy_version);
+            *summary.lag.counts.entry(lag).or_default() += (c.num_envs * c.num_steps) as u64;
+            let n = (c.num_envs * c.num_steps) as u64;
+            summary.env_steps += n;
+            env_steps_window += n;
+        }
+        let (upd, _) = match ppo.train_on_chunks(&batch) {
+            Ok(r) => r,
+            Err(e) => {
+                // A malformed batch (NaN, wrong shapes, wrong chunk length)
+                // is refused and reported; the learner keeps running.
+                eprintln!("learner: skipped a batch of {} chunks: {e}", batch.len());
+                continue;
+            }
+        };
+        if normalize_after {
+            let dims = lpnav_model::ActorCritic::dims(ppo.model());
+            for c in &batch {
+                let obs = tch::Tensor::from_slice(&c.obs.data).reshape([-1, dims.obs as i64]).to_device(device);
+                let critic = tch::Tensor::from_slice(&c.critic_obs.data).reshape([-1, dims.critic_obs as i64]).to_device(device);
+                lpnav_model::ActorCritic::update_normalizers(ppo.model_mut(), &obs, &critic)?;
+            }
+        }
+        weights.send(&ppo.model().to_weights_update(&cfg.policy, ppo.version())?)?;
+        summary.iterations += 1;
+        // 3. Log.
+        let mean = |v: &[f32]| if v.is_empty() { f64::NAN } else { v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64 };
+        let rate = env_steps_window as f64 / window_start.elapsed().as_secs_f64().max(1e-9);
+        log.push([
+            ppo.version() as f64,
+            summary.env_steps as f64,
+            started.elapsed().as_secs_f64(),
+            rate,
+            mean(&rewards),
+            mean(&lengths),
+            upd.policy_loss,
+            upd.value_loss,
+            upd.entropy,
+            upd.approx_kl,
+            upd.clip_fraction,
+            upd.explained_variance,
+            upd.learning_rate,
+            summary.lag.mean(),
+            summary.lag.dropped_chunks as f64,
+            mean(&tracking),
+        ])
+        .map_err(io(&dir.scalars()))?;
+        bar.set_position(ppo.version());
+        bar.set_message(format!(
+            "{:.0} steps/s  reward {:.2}  ep len {:.0}  lag {:.2}  kl {:.4}  actors {}",
+            rate,
+            mean(&rewards),
+            mean(&lengths),
+            summary.lag.mean(),
+            upd.approx_kl,
+            live.len()
+        ));
+        rewards.clear();
+        lengths.clear();
+        tracking.clear();
+        env_steps_window = 0;
+        window_start = Instant::now();
+        if cfg.plot_every > 0 && ppo.version() % cfg.plot_every == 0 {
+            let _ = log.save_png(&dir.curves());
+        }
+        if cfg.checkpoint_every > 0 && ppo.version() % cfg.checkpoint_every == 0 {
+            ppo.save_checkpoint(&dir.checkpoint(ppo.version()))?;
+            last_checkpoint_version = ppo.version();
+        }
+        summary.last_stats = Some(upd);
+    }
+    // Final checkpoint (also on Ctrl-C).
+    if ppo.version() != last_checkpoint_version || dir.latest_checkpoint().is_none() {
+        ppo.save_checkpoint(&dir.checkpoint(ppo.version()))?;
+    }
+    summary.final_checkpoint = dir.latest_checkpoint().map(|(_, p)| p);
+    let _ = log.save_png(&dir.curves());
+    bar.finish_and_clear();
+    summary.wall_s = started.elapsed().as_secs_f64();
+    Ok(summary)
+}

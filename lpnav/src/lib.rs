@@ -1,0 +1,112 @@
+//! `lpnav`: the command line of the limited-perception navigation stack.
+//!
+//! The CLI lives in this library so that the `lpnav` binary and the
+//! integration tests' driver binary (`tests/`) run the same code.
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+pub mod bench;
+pub mod demo;
+pub mod render;
+pub mod train;
+
+#[derive(Parser)]
+#[command(name = "lpnav", version, about = "Limited-perception humanoid navigation: train, deploy, observe")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The G1 training model standing and stepping under PD control (a smoke
+    /// check of MuJoCo, the model and the box pool; prints a timing summary).
+    Demo(demo::DemoArgs),
+    /// Benchmarks that print a table (`sim`).
+    Bench(bench::BenchArgs),
+    /// Print observation layouts (named terms with sizes and offsets).
+    Describe {
+        /// What to describe: `obs` (observation layouts) or `config` (every
+        /// training setting with its default, as TOML).
+        what: String,
+    },
+    /// Distributed PPO on this machine: one learner and K actor processes
+    /// on a local Zenoh peer network (nothing to start).
+    Train(train::TrainArgs),
+    /// The PPO learner process (multi-machine runs).
+    Learner(train::LearnerArgs),
+    /// An actor process (multi-machine runs).
+    Actor(train::ActorArgs),
+    /// Top-down PNG of a layout with the robot's path, goal and ray returns.
+    Render(render::RenderArgs),
+    /// Live view of telemetry from robots, actors or a replay (--json for lines).
+    Telemetry {
+        #[command(flatten)]
+        bus: lpnav_telemetry::cli::BusArgs,
+        #[command(flatten)]
+        args: lpnav_telemetry::cli::WatchArgs,
+    },
+    /// Record telemetry to MCAP (Foxglove channels + our lossless channel).
+    Record {
+        #[command(flatten)]
+        bus: lpnav_telemetry::cli::BusArgs,
+        #[command(flatten)]
+        args: lpnav_telemetry::cli::RecordArgs,
+    },
+    /// Republish an MCAP recording at the recorded rate.
+    Replay {
+        #[command(flatten)]
+        bus: lpnav_telemetry::cli::BusArgs,
+        #[command(flatten)]
+        args: lpnav_telemetry::cli::ReplayArgs,
+    },
+    /// Plan a layout with the A-star teacher and draw it to a PNG.
+    Plan {
+        /// Layout spec, TOML or JSON (see configs/layouts/).
+        #[arg(long)]
+        layout: PathBuf,
+        /// Output PNG.
+        #[arg(long, default_value = "plan.png")]
+        png: PathBuf,
+    },
+}
+
+/// Parses the process arguments and runs the command.
+pub fn run_cli() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Demo(args) => demo::run(args),
+        Command::Bench(args) => bench::run(args),
+        Command::Render(args) => render::run(args),
+        Command::Train(args) => train::train(args),
+        Command::Learner(args) => train::learner(args),
+        Command::Actor(args) => train::actor(args),
+        Command::Describe { what } => match what.as_str() {
+            "obs" => {
+                for layout in lpnav_sim::obs::all() {
+                    println!("{}", layout.describe());
+                    println!("  fingerprint: {}\n", layout.fingerprint());
+                }
+                Ok(())
+            }
+            "config" => {
+                let mut f = train::TrainFile::default();
+                f.resolve();
+                print!("{}", f.to_toml()?);
+                Ok(())
+            }
+            other => anyhow::bail!("nothing called `{other}` to describe; try `lpnav describe obs` or `lpnav describe config`"),
+        },
+        Command::Plan { layout, png } => {
+            let report = lpnav_teacher::run_plan_command(&layout, &png, &Default::default())
+                .with_context(|| format!("planning {}", layout.display()))?;
+            println!("{report}");
+            println!("wrote {}", png.display());
+            Ok(())
+        }
+        Command::Telemetry { bus, args } => Ok(lpnav_telemetry::cli::run_watch(&bus, &args)?),
+        Command::Record { bus, args } => Ok(lpnav_telemetry::cli::run_record(&bus, &args)?),
+        Command::Replay { bus, args } => Ok(lpnav_telemetry::cli::run_replay(&bus, &args)?),
+    }
+}

@@ -1,0 +1,299 @@
+//! `lpnav train`, `lpnav learner`, `lpnav actor`: distributed PPO of the
+//! locomotion backbone.
+//!
+//! One TOML file configures a run (`configs/train/*.toml`); every section
+//! has serde defaults that match the paper. `lpnav train` resolves it,
+//! writes it to `runs/<name>/config.toml`, and starts one learner and K
+//! actor processes of this same binary on a local Zenoh peer network
+//! (loopback only, nothing to start). `lpnav learner` / `lpnav actor` are
+//! the same processes for multi-machine runs.
+use anyhow::{Context, Result};
+use lpnav_actor::{run_actor, ActorConfig};
+use lpnav_bus::{free_loopback_endpoint, Bus, BusConfig};
+use lpnav_learner::{run_learner, LearnerConfig, RunDir};
+use lpnav_model::{backbone_layout_fingerprint, BackboneConfig};
+use lpnav_ppo::PpoConfig;
+use lpnav_sim::env::EnvConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The `[run]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunSection {
+    /// Run id: names `runs/<name>/` and the Zenoh key space `lpnav/<name>/...`.
+    pub name: String,
+    /// Actor processes `lpnav train` starts on this machine.
+    pub actors: usize,
+    /// Parent directory of run directories.
+    pub runs_dir: PathBuf,
+}
+
+impl Default for RunSection {
+    fn default() -> Self {
+        Self { name: "smoke".into(), actors: 1, runs_dir: "runs".into() }
+    }
+}
+
+/// A whole training config file.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainFile {
+    pub run: RunSection,
+    pub env: EnvConfig,
+    pub actor: ActorConfig,
+    pub model: BackboneConfig,
+    pub ppo: PpoConfig,
+    pub learner: LearnerConfig,
+}
+
+impl TrainFile {
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
+        let mut f: TrainFile = toml::from_str(&text).with_context(|| format!("config {} is invalid", path.display()))?;
+        f.resolve();
+        Ok(f)
+    }
+    /// Fills what follows from other fields: the observation-layout fingerprint.
+    pub fn resolve(&mut self) {
+        self.model.obs_layout = backbone_layout_fingerprint(
+            &lpnav_sim::obs::backbone_actor().fingerprint(),
+            &lpnav_sim::obs::backbone_critic().fingerprint(),
+        );
+        self.ppo.steps_per_env = self.actor.steps_per_chunk;
+    }
+    pub fn to_toml(&self) -> Result<String> {
+        Ok(toml::to_string_pretty(self)?)
+    }
+}
+
+/// Network options shared by `lpnav learner` and `lpnav actor`.
+#[derive(clap::Args, Clone)]
+pub struct NetArgs {
+    /// Zenoh endpoint to listen on (learner), e.g. tcp/127.0.0.1:7448.
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Zenoh endpoint to connect to (a learner or a zenohd router).
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Connect as a Zenoh client of a router rather than as a peer.
+    #[arg(long)]
+    client: bool,
+    /// A zenoh json5 config file (overrides the endpoint flags' defaults).
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+}
+
+impl NetArgs {
+    fn bus(&self, run: &str) -> BusConfig {
+        let mut cfg = if self.client {
+            BusConfig::client_of(run, self.connect.first().map(String::as_str).unwrap_or("tcp/127.0.0.1:7447"))
+        } else {
+            let listen: Vec<&str> = self.listen.iter().map(String::as_str).collect();
+            let connect: Vec<&str> = self.connect.iter().map(String::as_str).collect();
+            BusConfig::loopback(run, &listen, &connect)
+        };
+        if let Some(p) = &self.zenoh_config {
+            cfg = cfg.with_config_file(p.clone());
+        }
+        cfg
+    }
+}
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Training config (TOML).
+    #[arg(long, default_value = "configs/train/smoke.toml")]
+    config: PathBuf,
+    /// Run name (overrides `[run] name`).
+    #[arg(long)]
+    name: Option<String>,
+    /// Actor processes (overrides `[run] actors`).
+    #[arg(long)]
+    actors: Option<usize>,
+    /// Iterations (overrides `[learner] iterations`).
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// Continue from the run's newest checkpoint, at the same iteration.
+    #[arg(long)]
+    resume: bool,
+}
+
+#[derive(clap::Args)]
+pub struct LearnerArgs {
+    #[arg(long)]
+    config: PathBuf,
+    /// Run directory (default: `<runs_dir>/<name>`).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    #[arg(long)]
+    resume: bool,
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// `cpu` or `cuda` (overrides `[learner] device`).
+    #[arg(long)]
+    device: Option<String>,
+    #[command(flatten)]
+    net: NetArgs,
+}
+
+#[derive(clap::Args)]
+pub struct ActorArgs {
+    #[arg(long)]
+    config: PathBuf,
+    /// This actor's id (letters, digits, '-', '_', '.').
+    #[arg(long, default_value = "actor-0")]
+    actor_id: String,
+    /// Env seed offset, so actors roll out different episodes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    net: NetArgs,
+}
+
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+pub fn learner(args: LearnerArgs) -> Result<()> {
+    let mut file = TrainFile::load(&args.config)?;
+    if let Some(n) = args.iterations {
+        file.learner.iterations = n;
+    }
+    if let Some(d) = &args.device {
+        file.learner.device = d.clone();
+    }
+    file.learner.progress = file.learner.progress && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let dir = RunDir::create(&args.run_dir.clone().unwrap_or_else(|| file.run.runs_dir.join(&file.run.name)))
+        .context("creating the run directory")?;
+    std::fs::write(dir.config(), file.to_toml()?).context("writing the resolved config")?;
+    let stop = stop_flag()?;
+    let bus = Bus::open(&args.net.bus(&file.run.name).with_sender("learner")).context("opening the Zenoh session")?;
+    eprintln!("learner: run `{}`, {}, writing {}", file.run.name, bus.config().describe(), dir.root.display());
+    let s = run_learner(&bus, &dir, &file.learner, &file.ppo, &file.model, args.resume, &stop)?;
+    println!("lpnav learner: {} iterations ({}..{}) in {:.1} s", s.iterations, s.first_iteration, s.first_iteration + s.iterations, s.wall_s);
+    println!("  env steps       {} ({:.0}/s), episodes {}", s.env_steps, s.env_steps as f64 / s.wall_s.max(1e-9), s.episodes);
+    println!("  actors seen     {}", s.actors_seen.iter().cloned().collect::<Vec<_>>().join(", "));
+    if let Some(u) = &s.last_stats {
+        println!(
+            "  last update     policy {:.4} value {:.4} entropy {:.3} kl {:.4} clip {:.3} ev {:.3} lr {:.2e} ({:.0} samples/s)",
+            u.policy_loss, u.value_loss, u.entropy, u.approx_kl, u.clip_fraction, u.explained_variance, u.learning_rate, u.samples_per_second
+        );
+    }
+    println!("  policy lag (learner version - behaviour version), per sample:\n{}", s.lag.render());
+    if let Some(p) = &s.final_checkpoint {
+        println!("  checkpoint      {}", p.display());
+    }
+    println!("  scalars         {}\n  curves          {}", dir.scalars().display(), dir.curves().display());
+    Ok(())
+}
+
+pub fn actor(args: ActorArgs) -> Result<()> {
+    let mut file = TrainFile::load(&args.config)?;
+    file.env.seed = file.env.seed.wrapping_add(args.seed.wrapping_mul(7919));
+    let stop = stop_flag()?;
+    let bus = Bus::open(&args.net.bus(&file.run.name).with_sender(&args.actor_id)).context("opening the Zenoh session")?;
+    let s = run_actor(&bus, &args.actor_id, &file.env, &file.actor, &file.model, &stop)?;
+    eprintln!(
+        "actor {}: {} chunks, {} env steps, {} episodes, weights v{} ({} updates, {} refused)",
+        args.actor_id, s.chunks, s.env_steps, s.episodes, s.weights_version, s.weights_updates, s.rejected_weights
+    );
+    Ok(())
+}
+
+fn spawn(args: &[String]) -> Result<Child> {
+    let exe = std::env::current_exe().context("locating the lpnav binary")?;
+    Command::new(exe).args(args).spawn().context("starting a child process")
+}
+
+/// Sends SIGINT to a child (it writes a final checkpoint and exits).
+fn interrupt(child: &Child) {
+    // SAFETY: kill(2) on a pid we spawned.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+}
+
+pub fn train(args: TrainArgs) -> Result<()> {
+    let mut file = TrainFile::load(&args.config)?;
+    if let Some(n) = &args.name {
+        file.run.name = n.clone();
+    }
+    if let Some(k) = args.actors {
+        file.run.actors = k;
+    }
+    if let Some(i) = args.iterations {
+        file.learner.iterations = i;
+    }
+    let dir = RunDir::create(&file.run.runs_dir.join(&file.run.name)).context("creating the run directory")?;
+    let resolved = dir.config();
+    std::fs::write(&resolved, file.to_toml()?).context("writing the resolved config")?;
+    let endpoint = free_loopback_endpoint().context("finding a free loopback port")?;
+    let stop = stop_flag()?;
+    println!(
+        "lpnav train: run `{}`: 1 learner + {} actor processes x {} envs on {} (local Zenoh peers, no router)",
+        file.run.name, file.run.actors, file.actor.num_envs, endpoint
+    );
+    let cfg = resolved.display().to_string();
+    let mut learner_args = vec!["learner".into(), "--config".into(), cfg.clone(), "--run-dir".into(), dir.root.display().to_string(), "--listen".into(), endpoint.clone()];
+    if args.resume {
+        learner_args.push("--resume".into());
+    }
+    let mut learner = spawn(&learner_args)?;
+    let mut actors: Vec<Child> = (0..file.run.actors)
+        .map(|i| {
+            spawn(&[
+                "actor".into(),
+                "--config".into(),
+                cfg.clone(),
+                "--actor-id".into(),
+                format!("actor-{i}"),
+                "--seed".into(),
+                i.to_string(),
+                "--connect".into(),
+                endpoint.clone(),
+            ])
+        })
+        .collect::<Result<_>>()?;
+    // The learner decides when training ends; Ctrl-C ends everything.
+    let status = loop {
+        if let Some(s) = learner.try_wait()? {
+            break Some(s);
+        }
+        if stop.load(Ordering::SeqCst) {
+            interrupt(&learner);
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    for a in &actors {
+        interrupt(a);
+    }
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut all: Vec<&mut Child> = actors.iter_mut().collect();
+    all.push(&mut learner);
+    for c in all {
+        loop {
+            match c.try_wait()? {
+                Some(_) => break,
+                None if Instant::now() > deadline => {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    break;
+                }
+                None => std::thread::sleep(Duration::from_millis(50)),
+            }
+        }
+    }
+    match status {
+        Some(s) if !s.success() => anyhow::bail!("the learner failed ({s})"),
+        _ => Ok(()),
+    }
+}

@@ -1,0 +1,188 @@
+//! Building blocks shared by the networks: an ELU MLP trunk and the CNN
+//! encoder applied to each 8x8 ToF group.
+use crate::error::ModelError;
+use serde::{Deserialize, Serialize};
+use tch::{nn, nn::Module, Tensor};
+
+/// A finite, strictly positive setting.
+pub(crate) fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+/// Shape of the raycast part of an observation: `groups` grids of
+/// `rows x cols` cells, row-major, group after group (front, left, right).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RayGrid {
+    pub groups: usize,
+    pub rows: usize,
+    pub cols: usize,
+}
+
+impl Default for RayGrid {
+    fn default() -> Self {
+        Self { groups: lpnav_proto::messages::RAY_GROUPS, rows: 8, cols: 8 }
+    }
+}
+
+impl RayGrid {
+    /// Values per group.
+    pub fn cells(&self) -> usize {
+        self.rows * self.cols
+    }
+    /// Values of all groups together.
+    pub fn dim(&self) -> usize {
+        self.groups * self.cells()
+    }
+}
+
+/// The per-group CNN: `conv(1 -> c0, k, stride s0) -> ELU -> conv(c0 -> c1,
+/// k, s1) -> ELU -> flatten -> linear -> feature_dim -> ELU`; by default
+/// 8x8 -> 8 x 6x6 -> 16 x 4x4 -> 256 -> 32.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RayEncoderConfig {
+    /// Output channels of each convolution.
+    pub channels: Vec<usize>,
+    /// Stride of each convolution (same length as `channels`). The
+    /// default 1, 1 (8x8 -> 6x6 -> 4x4) lets every cell reach the output;
+    /// a stride-2 second layer would either drop the last row and column
+    /// of a 6x6 map or need padding, and libtorch's CPU backward of a
+    /// strided convolution is a slow path (measured on this machine, batch
+    /// 3072 images: 8x8 padded stride-2 layer 18.6 ms forward+backward,
+    /// 6x6 stride-1 layer 6.8 ms).
+    pub strides: Vec<usize>,
+    /// Square kernel size of every convolution.
+    pub kernel: usize,
+    /// Zero padding of every convolution. 0 ("valid", PyTorch's default):
+    /// zero padding would put fake "obstacle at 0 m" cells around the grid
+    /// (0 = nearest return), and the smaller activations halve the cost.
+    pub padding: usize,
+    /// Width of the feature vector of one group (the paper's 32-D z^s).
+    pub feature_dim: usize,
+}
+
+impl Default for RayEncoderConfig {
+    fn default() -> Self {
+        Self { channels: vec![8, 16], strides: vec![1, 1], kernel: 3, padding: 0, feature_dim: 32 }
+    }
+}
+
+/// One CNN applied to every ray group with the same weights.
+///
+/// Why shared weights: the three groups are the same sensor model (an 8x8,
+/// 45-degree ToF zone grid) looking in different directions, so the local
+/// features worth extracting (near returns, edges, gaps) are the same;
+/// sharing gives each filter three times the data, a third of the
+/// parameters, and one batched convolution over `3B` images instead of
+/// three small ones. Which group a feature came from is not lost: the
+/// features are concatenated in fixed front/left/right order, so the
+/// following layer has separate weights per group. The paper's planner uses
+/// a shared encoder `E_rho` too.
+#[derive(Debug)]
+pub struct RayEncoder {
+    convs: Vec<nn::Conv2D>,
+    project: nn::Linear,
+    grid: RayGrid,
+    feature_dim: usize,
+}
+
+impl RayEncoder {
+    pub fn new(path: nn::Path, grid: RayGrid, config: &RayEncoderConfig) -> Result<Self, ModelError> {
+        if config.channels.is_empty() || config.channels.len() != config.strides.len() {
+            return Err(ModelError::Config(format!(
+                "ray encoder needs one stride per convolution: channels {:?}, strides {:?}",
+                config.channels, config.strides
+            )));
+        }
+        if grid.groups == 0 || grid.cells() == 0 || config.feature_dim == 0 || config.kernel == 0 {
+            return Err(ModelError::Config(format!("empty ray encoder: grid {grid:?}, config {config:?}")));
+        }
+        let (mut rows, mut cols, mut in_channels) = (grid.rows, grid.cols, 1usize);
+        let mut convs = Vec::new();
+        for (i, (&out_channels, &stride)) in config.channels.iter().zip(&config.strides).enumerate() {
+            let out_size =
+                |n: usize| (n + 2 * config.padding).checked_sub(config.kernel).map(|d| d / stride.max(1) + 1);
+            let (Some(r), Some(c), true) = (out_size(rows), out_size(cols), stride > 0 && out_channels > 0) else {
+                return Err(ModelError::Config(format!(
+                    "ray encoder layer {i}: kernel {} with padding {} and stride {stride} does not fit {rows}x{cols}",
+                    config.kernel, config.padding
+                )));
+            };
+            // The last window must reach the last real row/column, or those
+            // cells (the grid's edge) never influence the features.
+            let reaches_edge = |n: usize, out: usize| (out - 1) * stride + config.kernel >= n + config.padding;
+            if !reaches_edge(rows, r) || !reaches_edge(cols, c) {
+                return Err(ModelError::Config(format!(
+                    "ray encoder layer {i}: stride {stride} with kernel {} and padding {} skips the last row or \
+                     column of its {rows}x{cols} input",
+                    config.kernel, config.padding
+                )));
+            }
+            let conv_config =
+                nn::ConvConfig { stride: stride as i64, padding: config.padding as i64, ..Default::default() };
+            let conv = nn::conv2d(
+                &path / format!("conv{i}"),
+                in_channels as i64,
+                out_channels as i64,
+                config.kernel as i64,
+                conv_config,
+            );
+            convs.push(conv);
+            (rows, cols, in_channels) = (r, c, out_channels);
+        }
+        let flat = (rows * cols * in_channels) as i64;
+        let project = nn::linear(&path / "project", flat, config.feature_dim as i64, Default::default());
+        Ok(Self { convs, project, grid, feature_dim: config.feature_dim })
+    }
+
+    /// Width of the output: `groups * feature_dim`.
+    pub fn output_dim(&self) -> usize {
+        self.grid.groups * self.feature_dim
+    }
+
+    /// `rays [B, groups*rows*cols]` -> features `[B, groups*feature_dim]`.
+    pub fn forward(&self, rays: &Tensor) -> Tensor {
+        let batch = rays.size()[0];
+        let mut x = rays.reshape([batch * self.grid.groups as i64, 1, self.grid.rows as i64, self.grid.cols as i64]);
+        for conv in &self.convs {
+            x = conv.forward(&x).elu();
+        }
+        let features = self.project.forward(&x.flatten(1, -1)).elu();
+        features.reshape([batch, self.output_dim() as i64])
+    }
+}
+
+/// Fully connected trunk with ELU after every layer.
+#[derive(Debug)]
+pub struct Mlp {
+    layers: Vec<nn::Linear>,
+    output_dim: usize,
+}
+
+impl Mlp {
+    /// Layers named `<path>.0`, `<path>.1`, ... as PyTorch's `nn.Sequential`
+    /// of linears would be if only the linears were counted.
+    pub fn new(path: nn::Path, input_dim: usize, hidden: &[usize]) -> Result<Self, ModelError> {
+        if input_dim == 0 || hidden.contains(&0) {
+            return Err(ModelError::Config(format!("MLP {input_dim} -> {hidden:?} has an empty layer")));
+        }
+        let mut layers = Vec::with_capacity(hidden.len());
+        let mut width = input_dim;
+        for (i, &h) in hidden.iter().enumerate() {
+            layers.push(nn::linear(&path / i.to_string(), width as i64, h as i64, Default::default()));
+            width = h;
+        }
+        Ok(Self { layers, output_dim: width })
+    }
+    pub fn output_dim(&self) -> usize {
+        self.output_dim
+    }
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        let mut x = x.shallow_clone();
+        for layer in &self.layers {
+            x = layer.forward(&x).elu();
+        }
+        x
+    }
+}

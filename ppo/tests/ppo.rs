@@ -1,0 +1,382 @@
+//! PPO pieces against hand-computed numbers, plus small real runs.
+use lpnav_model::state::HostTensor;
+use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig, MlpActorCritic, MlpActorCriticConfig, NamedState};
+use lpnav_ppo::{
+    adapt_learning_rate, bootstrap_timeouts, clipped_surrogate_loss, compute_gae, value_loss, ChunkRecorder,
+    LrSchedule, Ppo, PpoConfig, PpoError, RolloutBatch, StepOutcome,
+};
+use lpnav_proto::messages::TrajectoryChunk;
+use lpnav_proto::F32Array;
+use tch::{Device, Kind, Tensor};
+
+/// libtorch's generator is process-global and tests run on parallel
+/// threads: tests whose results depend on the random stream hold this.
+static GLOBAL_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    GLOBAL_RNG.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+fn setup(seed: i64) {
+    lpnav_ppo::enable_flush_to_zero();
+    lpnav_ppo::set_threads(1).unwrap();
+    tch::manual_seed(seed);
+}
+
+fn close(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6)
+}
+
+fn values_of(t: &Tensor) -> Vec<f32> {
+    lpnav_model::to_f32_vec(t).unwrap()
+}
+
+/// T = 3 steps, N = 2 envs, gamma = lambda = 0.5, row-major [t][n].
+///
+/// env 0: rewards 1, 2, 3; values 0.5, 1.0, 1.5; the episode times out
+///        after t = 1 (done and time-out) in a state worth V = 4; V(s_3) = 2.
+/// env 1: rewards 1, 1, 1; values 1, 1, 1; terminates after t = 0; V(s_3) = 3.
+///
+/// Time-out bootstrap: r[1][0] = 2 + 0.5 * 4 = 4.
+/// env 0, backwards:
+///   t=2: delta = 3 + 0.5 * 2 - 1.5 = 2.5;            A = 2.5
+///   t=1: done, delta = 4 - 1 = 3;                    A = 3
+///   t=0: delta = 1 + 0.5 * 1.0 - 0.5 = 1;            A = 1 + 0.25 * 3 = 1.75
+/// env 1:
+///   t=2: delta = 1 + 0.5 * 3 - 1 = 1.5;              A = 1.5
+///   t=1: delta = 1 + 0.5 * 1 - 1 = 0.5;              A = 0.5 + 0.25 * 1.5 = 0.875
+///   t=0: done, delta = 1 - 1 = 0;                    A = 0
+/// Returns = A + V.
+#[test]
+fn gae_with_dones_and_timeouts_matches_the_hand_computation() {
+    let mut rewards = vec![1.0, 1.0, 2.0, 1.0, 3.0, 1.0];
+    let values = [0.5, 1.0, 1.0, 1.0, 1.5, 1.0];
+    let dones = [0.0, 1.0, 1.0, 0.0, 0.0, 0.0];
+    let timeouts = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+    bootstrap_timeouts(&mut rewards, &timeouts, &[4.0], 0.5);
+    assert_eq!(rewards, [1.0, 1.0, 4.0, 1.0, 3.0, 1.0]);
+    let (adv, ret) = compute_gae(&rewards, &values, &dones, &[2.0, 3.0], 2, 0.5, 0.5);
+    assert!(close(&adv, &[1.75, 0.0, 3.0, 0.875, 2.5, 1.5]), "{adv:?}");
+    assert!(close(&ret, &[2.25, 1.0, 4.0, 1.875, 4.0, 2.5]), "{ret:?}");
+}
+
+fn tiny_mlp(seed: i64) -> MlpActorCritic {
+    setup(seed);
+    let config = MlpActorCriticConfig {
+        obs_layout: "bandit:v1".into(),
+        obs_dim: 1,
+        critic_obs_dim: 1,
+        action_dim: 1,
+        actor_hidden: vec![32, 32],
+        critic_hidden: vec![32, 32],
+        ..Default::default()
+    };
+    MlpActorCritic::new(config, Device::Cpu).unwrap()
+}
+
+/// A critic that answers `value` everywhere (zero last-layer weights).
+fn constant_critic(net: &mut MlpActorCritic, value: f32) {
+    let mut state = net.state_dict().unwrap();
+    let width = state.get("critic.value.weight").unwrap().shape.clone();
+    state.insert("critic.value.weight", HostTensor::f32(width.clone(), vec![0.0; width.iter().product()]));
+    state.insert("critic.value.bias", HostTensor::f32(vec![1], vec![value]));
+    net.load_state_dict(&state).unwrap();
+}
+
+fn one_env_chunk(actor: &str, version: u64, rewards: [f32; 3], dones: [f32; 3], timeouts: [f32; 3]) -> TrajectoryChunk {
+    let k = timeouts.iter().filter(|&&t| t != 0.0).count() as u32;
+    let col = |v: [f32; 3]| F32Array::new(vec![3, 1], v.to_vec());
+    TrajectoryChunk {
+        actor_id: actor.into(),
+        policy_version: version,
+        num_envs: 1,
+        num_steps: 3,
+        obs: F32Array::new(vec![3, 1, 1], vec![0.1, 0.2, 0.3]),
+        critic_obs: F32Array::new(vec![3, 1, 1], vec![0.1, 0.2, 0.3]),
+        actions: F32Array::new(vec![3, 1, 1], vec![0.0, 0.5, -0.5]),
+        log_probs: col([-1.0, -1.1, -1.2]),
+        action_mean: F32Array::new(vec![3, 1, 1], vec![0.0; 3]),
+        action_std: F32Array::new(vec![1], vec![1.0]),
+        values: col([9.0, 9.0, 9.0]),
+        rewards: col(rewards),
+        dones: col(dones),
+        timeouts: col(timeouts),
+        timeout_critic_obs: F32Array::new(vec![k, 1], vec![7.0; k as usize]),
+        last_critic_obs: F32Array::new(vec![1, 1], vec![0.0]),
+    }
+}
+
+/// Two one-env chunks through `from_chunks` with a critic fixed at V = 0.5
+/// (gamma = lambda = 0.5), so the learner's values, not the chunks' 9.0,
+/// must be used:
+///
+/// chunk A (env 0): rewards 1, 2, 3; time-out after t = 1 -> r = 2 + 0.25 = 2.25
+///   t=2: delta = 3 + 0.25 - 0.5 = 2.75           A = 2.75
+///   t=1: done, delta = 2.25 - 0.5 = 1.75         A = 1.75
+///   t=0: delta = 1 + 0.25 - 0.5 = 0.75           A = 0.75 + 0.25 * 1.75 = 1.1875
+/// chunk B (env 1): rewards 1, 1, 1; terminated after t = 0
+///   t=2: delta = 0.75                            A = 0.75
+///   t=1: delta = 0.75                            A = 0.75 + 0.25 * 0.75 = 0.9375
+///   t=0: done, delta = 0.5                       A = 0.5
+/// Concatenated on the env axis, flattened (t, n).
+#[test]
+fn batch_from_chunks_uses_the_learners_critic_and_concatenates_envs() {
+    let mut net = tiny_mlp(0);
+    constant_critic(&mut net, 0.5);
+    let config = PpoConfig { gamma: 0.5, lam: 0.5, steps_per_env: 3, ..Default::default() };
+    let chunks = [
+        one_env_chunk("a", 7, [1.0, 2.0, 3.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0]),
+        one_env_chunk("b", 9, [1.0, 1.0, 1.0], [1.0, 0.0, 0.0], [0.0; 3]),
+    ];
+    let batch = RolloutBatch::from_chunks(&chunks, &net, &config, 10).unwrap();
+    assert_eq!((batch.num_steps, batch.num_envs, batch.len()), (3, 2, 6));
+    assert!(close(&values_of(&batch.advantages), &[1.1875, 0.5, 1.75, 0.9375, 2.75, 0.75]));
+    assert!(close(&values_of(&batch.values), &[0.5; 6]));
+    let returns: Vec<f32> = [1.1875, 0.5, 1.75, 0.9375, 2.75, 0.75].iter().map(|a| a + 0.5).collect();
+    assert!(close(&values_of(&batch.returns), &returns));
+    assert!(close(&values_of(&batch.old_log_probs), &[-1.0, -1.0, -1.1, -1.1, -1.2, -1.2]));
+    assert!(close(&values_of(&batch.actions), &[0.0, 0.0, 0.5, 0.5, -0.5, -0.5]));
+    assert_eq!(batch.policy_lag, vec![3, 1, 3, 1, 3, 1]);
+    assert_eq!(batch.old_stds.size(), [6, 1]);
+
+    // Without time-out bootstrapping the time-out step keeps its reward of 2.
+    let plain = PpoConfig { bootstrap_timeouts: false, ..config.clone() };
+    let batch = RolloutBatch::from_chunks(&chunks, &net, &plain, 10).unwrap();
+    assert!((values_of(&batch.advantages)[2] - 1.5).abs() < 1e-6);
+
+    // Chunks that do not fit are refused with the actor named.
+    let long = PpoConfig { steps_per_env: 24, ..config.clone() };
+    let err = RolloutBatch::from_chunks(&chunks, &net, &long, 10).unwrap_err();
+    assert!(matches!(&err, PpoError::ChunkMismatch { actor_id, .. } if actor_id == "a"), "{err}");
+    let mut broken = chunks[1].clone();
+    broken.rewards.data[0] = f32::NAN;
+    let err = RolloutBatch::from_chunks(&[chunks[0].clone(), broken], &net, &config, 10).unwrap_err();
+    assert!(matches!(&err, PpoError::InvalidChunk { actor_id, .. } if actor_id == "b"), "{err}");
+    assert!(matches!(RolloutBatch::from_chunks(&[], &net, &config, 0), Err(PpoError::NoChunks)));
+}
+
+/// ratio, advantage -> max(-A r, -A clip(r, 0.8, 1.2)):
+///   0.5, +1 -> max(-0.5, -0.8) = -0.5     1.0, -1 -> 1.0
+///   1.5, +1 -> max(-1.5, -1.2) = -1.2     1.1, -1 -> 1.1
+///   0.5, -1 -> max( 0.5,  0.8) =  0.8     1.5, -1 -> max(1.5, 1.2) = 1.5
+/// mean = 2.7 / 6 = 0.45
+#[test]
+fn clipped_surrogate_matches_hand_values() {
+    let ratio = Tensor::from_slice(&[0.5f32, 1.0, 1.5, 1.1, 0.5, 1.5]);
+    let adv = Tensor::from_slice(&[1.0f32, -1.0, 1.0, -1.0, -1.0, -1.0]);
+    let loss = clipped_surrogate_loss(&ratio, &adv, 0.2).double_value(&[]);
+    assert!((loss - 0.45).abs() < 1e-6, "{loss}");
+    // The clipped branch carries no gradient where it is active.
+    let r = Tensor::from_slice(&[1.5f32]).set_requires_grad(true);
+    clipped_surrogate_loss(&r, &Tensor::from_slice(&[1.0f32]), 0.2).backward();
+    assert_eq!(r.grad().double_value(&[0]), 0.0);
+}
+
+/// new 1.0, 0.0, 2.0; old 0.5 each; returns 1.0, 1.0, 0.0; clip 0.2:
+///   clipped values 0.7, 0.3, 0.7; plain errors 0, 1, 4; clipped errors 0.09, 0.49, 0.49
+///   max 0.09, 1, 4 -> mean 5.09 / 3; unclipped mean 5 / 3.
+#[test]
+fn value_clipping_matches_hand_values() {
+    let new = Tensor::from_slice(&[1.0f32, 0.0, 2.0]);
+    let old = Tensor::from_slice(&[0.5f32; 3]);
+    let ret = Tensor::from_slice(&[1.0f32, 1.0, 0.0]);
+    let clipped = value_loss(&new, &old, &ret, Some(0.2)).double_value(&[]);
+    assert!((clipped - 5.09 / 3.0).abs() < 1e-6, "{clipped}");
+    let plain = value_loss(&new, &old, &ret, None).double_value(&[]);
+    assert!((plain - 5.0 / 3.0).abs() < 1e-6, "{plain}");
+}
+
+#[test]
+fn kl_adaptive_schedule_follows_the_rsl_rl_rule() {
+    let c = PpoConfig::default();
+    assert_eq!(adapt_learning_rate(1e-3, 0.03, &c), 1e-3 / 1.5, "KL > 2 x 0.01");
+    assert_eq!(adapt_learning_rate(1e-3, 0.004, &c), 1e-3 * 1.5, "KL < 0.01 / 2");
+    assert_eq!(adapt_learning_rate(1e-3, 0.01, &c), 1e-3, "inside the band");
+    assert_eq!(adapt_learning_rate(1e-3, 0.02, &c), 1e-3, "exactly 2 x target stays");
+    assert_eq!(adapt_learning_rate(1e-3, 0.0, &c), 1e-3, "zero KL (no change yet) stays");
+    assert_eq!(adapt_learning_rate(1.2e-5, 1.0, &c), 1e-5, "clamped below");
+    assert_eq!(adapt_learning_rate(9e-3, 1e-6, &c), 1e-2, "clamped above");
+    assert_eq!(adapt_learning_rate(1e-3, f64::NAN, &c), 1e-3);
+    let fixed = PpoConfig { schedule: LrSchedule::Fixed, ..c };
+    assert_eq!(adapt_learning_rate(1e-3, 1.0, &fixed), 1e-3);
+}
+
+#[test]
+fn config_defaults_are_the_papers_and_typos_are_refused() {
+    let c: PpoConfig = serde_json::from_str("{}").unwrap();
+    assert_eq!(c, PpoConfig::default());
+    assert_eq!((c.clip_param, c.entropy_coef, c.gamma, c.lam), (0.2, 0.01, 0.99, 0.95));
+    assert_eq!(
+        (c.learning_rate, c.desired_kl, c.num_epochs, c.num_mini_batches, c.steps_per_env),
+        (1e-3, 0.01, 5, 4, 24)
+    );
+    assert_eq!((c.value_loss_coef, c.max_grad_norm, c.use_clipped_value_loss), (1.0, 1.0, true));
+    assert!(serde_json::from_str::<PpoConfig>(r#"{"clip_parm": 0.1}"#).is_err());
+    assert!(PpoConfig { num_mini_batches: 0, ..Default::default() }.validate().is_err());
+}
+
+/// One bandit iteration: the target a ~ U(-1, 1) is the observation, the
+/// reward -(action - a)^2, every step a one-step episode.
+fn bandit_chunk(net: &MlpActorCritic, version: u64, envs: usize, steps: usize) -> (TrajectoryChunk, f64) {
+    let mut recorder = ChunkRecorder::new("bandit", version, envs, steps, net.dims());
+    let mut total = 0.0;
+    for _ in 0..steps {
+        let target = Tensor::rand([envs as i64, 1], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let act = net.act(&target, &target);
+        let reward = -(&act.action - &target).square().squeeze_dim(1);
+        let rewards = values_of(&reward);
+        total += rewards.iter().map(|&r| f64::from(r)).sum::<f64>();
+        let obs = values_of(&target);
+        let ones = vec![1.0; envs];
+        let outcome =
+            StepOutcome { rewards: &rewards, dones: &ones, timeouts: &vec![0.0; envs], timeout_critic_obs: &[] };
+        recorder.record(&obs, &obs, &act, &outcome).unwrap();
+    }
+    let std = values_of(&net.action_std());
+    (recorder.finish(&std, &vec![0.0; envs]).unwrap(), total / (envs * steps) as f64)
+}
+
+#[test]
+fn ppo_learns_a_bandit() {
+    let _serial = serial();
+    let net = tiny_mlp(0);
+    let config = PpoConfig { steps_per_env: 8, ..Default::default() };
+    let mut ppo = Ppo::new(net, config).unwrap();
+    let mut mean_rewards = Vec::new();
+    for _ in 0..40 {
+        let (chunk, mean_reward) = bandit_chunk(ppo.model(), ppo.version(), 64, 8);
+        mean_rewards.push(mean_reward);
+        let (stats, _) = ppo.train_on_chunks(&[chunk]).unwrap();
+        assert!(stats.policy_loss.is_finite() && stats.value_loss.is_finite() && stats.approx_kl >= 0.0);
+        assert_eq!(stats.mini_batch_steps, 20);
+        assert_eq!(stats.skipped_steps, 0);
+    }
+    eprintln!("bandit mean rewards: {mean_rewards:.3?}");
+    let first: f64 = mean_rewards[..5].iter().sum::<f64>() / 5.0;
+    let last: f64 = mean_rewards[35..].iter().sum::<f64>() / 5.0;
+    // Start: std 1 noise and an untrained mean, E[r] ~ -(1 + 1/3).
+    assert!(first < -0.9, "first {first}");
+    assert!(last > first + 0.8 && last > -0.3, "mean reward {first:.3} -> {last:.3}: {mean_rewards:?}");
+    assert_eq!(ppo.version(), 40);
+}
+
+fn small_backbone(seed: i64) -> BackboneActorCritic {
+    setup(seed);
+    let config = BackboneConfig {
+        obs_layout: "backbone:test".into(),
+        actor_hidden: vec![64, 32],
+        critic_hidden: vec![64, 32],
+        ..Default::default()
+    };
+    BackboneActorCritic::new(config, Device::Cpu).unwrap()
+}
+
+/// A synthetic chunk for the backbone shapes with some dones and time-outs.
+fn backbone_chunk(net: &BackboneActorCritic, actor: &str, envs: usize, steps: usize, seed: i64) -> TrajectoryChunk {
+    tch::manual_seed(seed);
+    let d = net.dims();
+    let mut recorder = ChunkRecorder::new(actor, 0, envs, steps, d);
+    for t in 0..steps {
+        let obs = Tensor::rand([envs as i64, d.obs as i64], (Kind::Float, Device::Cpu));
+        let critic =
+            Tensor::cat(&[obs.shallow_clone(), Tensor::randn([envs as i64, 82], (Kind::Float, Device::Cpu))], 1);
+        let act = net.act(&obs, &critic);
+        let rewards = values_of(&Tensor::randn([envs as i64], (Kind::Float, Device::Cpu)));
+        let dones: Vec<f32> = (0..envs).map(|n| ((t + n) % 7 == 6) as u8 as f32).collect();
+        let timeouts: Vec<f32> = (0..envs).map(|n| (dones[n] == 1.0 && n % 2 == 0) as u8 as f32).collect();
+        let k = timeouts.iter().filter(|&&x| x != 0.0).count();
+        let timeout_obs = vec![0.25; k * d.critic_obs];
+        let outcome =
+            StepOutcome { rewards: &rewards, dones: &dones, timeouts: &timeouts, timeout_critic_obs: &timeout_obs };
+        recorder.record(&values_of(&obs), &values_of(&critic), &act, &outcome).unwrap();
+    }
+    let std = values_of(&net.action_std());
+    recorder.finish(&std, &vec![0.5; envs * d.critic_obs]).unwrap()
+}
+
+fn all_weights(ppo: &Ppo<BackboneActorCritic>) -> lpnav_model::StateDict {
+    let mut state = ppo.model().state_dict().unwrap();
+    state.extend_prefixed("optimizer.", ppo.optimizer().state_dict().unwrap());
+    state
+}
+
+#[test]
+fn updates_are_deterministic_for_a_seed_and_data() {
+    let _serial = serial();
+    let data_net = small_backbone(5);
+    let chunks = [backbone_chunk(&data_net, "a", 4, 24, 1), backbone_chunk(&data_net, "b", 6, 24, 2)];
+    let run = || {
+        let mut ppo = Ppo::new(small_backbone(0), PpoConfig::default()).unwrap();
+        let mut stats = Vec::new();
+        for _ in 0..2 {
+            stats.push(ppo.train_on_chunks(&chunks).unwrap().0);
+        }
+        (all_weights(&ppo), stats)
+    };
+    let (weights_a, stats_a) = run();
+    let (weights_b, stats_b) = run();
+    assert!(weights_a == weights_b, "same seed and data must give bit-identical weights");
+    assert_eq!(stats_a[1].policy_loss, stats_b[1].policy_loss);
+    assert_eq!(stats_a[1].learning_rate, stats_b[1].learning_rate);
+    // And the update did change the weights.
+    let untouched = small_backbone(0).state_dict().unwrap();
+    assert!(untouched != ppo_model_state(&weights_a));
+}
+
+fn ppo_model_state(all: &lpnav_model::StateDict) -> lpnav_model::StateDict {
+    let mut model = lpnav_model::StateDict::new();
+    for (name, t) in all.iter().filter(|(n, _)| !n.starts_with("optimizer.")) {
+        model.insert(name.clone(), t.clone());
+    }
+    model
+}
+
+#[test]
+fn resuming_from_a_checkpoint_equals_running_on() {
+    let _serial = serial();
+    let data_net = small_backbone(5);
+    let first = [backbone_chunk(&data_net, "a", 8, 24, 1)];
+    let second = [backbone_chunk(&data_net, "a", 8, 24, 2)];
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ppo.safetensors");
+
+    let mut uninterrupted = Ppo::new(small_backbone(0), PpoConfig::default()).unwrap();
+    uninterrupted.train_on_chunks(&first).unwrap();
+    uninterrupted.save_checkpoint(&path).unwrap();
+    uninterrupted.train_on_chunks(&second).unwrap();
+
+    let mut resumed = Ppo::new(small_backbone(99), PpoConfig::default()).unwrap();
+    resumed.load_checkpoint(&path).unwrap();
+    assert_eq!(resumed.version(), 1);
+    assert_eq!(resumed.optimizer().steps(), 20);
+    resumed.train_on_chunks(&second).unwrap();
+
+    assert_eq!(resumed.learning_rate(), uninterrupted.learning_rate());
+    assert!(all_weights(&resumed) == all_weights(&uninterrupted), "resume must continue bit for bit");
+
+    // A checkpoint of another network shape is refused and changes nothing.
+    setup(0);
+    let wide = BackboneConfig { obs_layout: "backbone:test".into(), ..Default::default() };
+    let mut other = Ppo::new(BackboneActorCritic::new(wide, Device::Cpu).unwrap(), PpoConfig::default()).unwrap();
+    let before = all_weights(&other);
+    let err = other.load_checkpoint(&path).unwrap_err();
+    assert!(err.to_string().contains("ppo.safetensors"), "{err}");
+    assert!(before == all_weights(&other));
+    assert_eq!(other.version(), 0);
+}
+
+#[test]
+fn policy_lag_and_weights_broadcast_follow_the_version() {
+    let _serial = serial();
+    let net = small_backbone(0);
+    let mut ppo = Ppo::new(net, PpoConfig::default()).unwrap();
+    let stale = backbone_chunk(ppo.model(), "a", 2, 24, 1);
+    ppo.train_on_chunks(std::slice::from_ref(&stale)).unwrap();
+    ppo.train_on_chunks(std::slice::from_ref(&stale)).unwrap();
+    let (stats, batch) = ppo.train_on_chunks(std::slice::from_ref(&stale)).unwrap();
+    assert!(batch.policy_lag.iter().all(|&lag| lag == 2), "chunk of version 0 trained at version 2");
+    assert_eq!(stats.version, 3);
+    let update = ppo.model().to_weights_update("backbone", ppo.version()).unwrap();
+    assert_eq!(update.version, 3);
+    assert!(stats.samples_per_second > 0.0 && stats.explained_variance.is_finite());
+}

@@ -1,0 +1,274 @@
+//! The command-line surface, shared by the `lpnav-telemetry` binary and the
+//! main `lpnav` CLI (which flattens [`BusArgs`] and embeds the argument
+//! structs as its `telemetry`, `record` and `replay` subcommands).
+use crate::demo::{publish_demo, DemoOptions};
+use crate::error::TelemetryError;
+use crate::record::{record, Compression, RecordOptions};
+use crate::replay::{replay, ReplayOptions};
+use crate::watch::{watch, WatchOptions};
+use lpnav_bus::{Bus, BusConfig, Mode};
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Where to join the bus. Without options: the single-machine default
+/// (`configs/zenoh/local.json5`: connect to the local hub on
+/// tcp/127.0.0.1:7448, listen on a free loopback port).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct BusArgs {
+    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7448 or
+    /// tcp/ROUTER_HOST:7447. Replaces the config's list.
+    #[arg(long = "connect", value_name = "ENDPOINT", global = true)]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on (repeatable). Replaces the config's list.
+    #[arg(long = "listen", value_name = "ENDPOINT", global = true)]
+    pub listen: Vec<String>,
+    /// Listen on nothing (a pure client of the endpoints given).
+    #[arg(long = "no-listen", global = true, conflicts_with = "listen")]
+    pub no_listen: bool,
+    /// Zenoh mode: peer, client or router.
+    #[arg(long, value_name = "MODE", global = true)]
+    pub mode: Option<Mode>,
+    /// A Zenoh json5 config file (e.g. configs/zenoh/client.json5).
+    #[arg(long = "zenoh-config", value_name = "FILE", global = true)]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl BusArgs {
+    pub fn to_config(&self, run_id: &str, sender_id: &str) -> BusConfig {
+        let mut config = BusConfig::local(run_id).with_sender(sender_id);
+        config.config_file.clone_from(&self.zenoh_config);
+        config.mode = self.mode;
+        if !self.connect.is_empty() {
+            config.connect = Some(self.connect.clone());
+        }
+        if self.no_listen {
+            config.listen = Some(Vec::new());
+        } else if !self.listen.is_empty() {
+            config.listen = Some(self.listen.clone());
+        }
+        config
+    }
+
+    /// Opens the bus, telling the user where it went on stderr. `run_id`
+    /// goes into the headers of what this process publishes.
+    pub fn open(&self, run_id: &str, sender_id: &str) -> Result<Bus, TelemetryError> {
+        let config = self.to_config(run_id, sender_id);
+        let bus = Bus::open(&config)?;
+        eprintln!("lpnav-telemetry: joined the bus as {} ({})", bus.zenoh_id(), config.describe());
+        Ok(bus)
+    }
+}
+
+fn seconds(s: &str) -> Result<Duration, String> {
+    let v: f64 = s.parse().map_err(|e| format!("`{s}` is not a number of seconds: {e}"))?;
+    Duration::try_from_secs_f64(v).map_err(|e| format!("`{s}` is not a valid duration: {e}"))
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct WatchArgs {
+    /// Key expression to watch.
+    #[arg(long, default_value_t = lpnav_proto::keys::telemetry_everywhere())]
+    pub key: String,
+    /// Print one JSON object per message (header + telemetry) instead of the view.
+    #[arg(long)]
+    pub json: bool,
+    /// Stop after this many seconds.
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<Duration>,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct RecordArgs {
+    /// Output MCAP file.
+    pub out: PathBuf,
+    /// Key expression to record.
+    #[arg(long, default_value_t = lpnav_proto::keys::telemetry_everywhere())]
+    pub key: String,
+    /// Chunk compression.
+    #[arg(long, value_enum, default_value_t = Compression::Zstd)]
+    pub compression: Compression,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<Duration>,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReplayArgs {
+    /// MCAP file written by `record`.
+    pub input: PathBuf,
+    /// Playback speed: 1 = as recorded, 2 = twice as fast, inf = no pauses.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct DemoArgs {
+    /// Source segment of the keys (lpnav/SOURCE/telemetry/demo-N).
+    #[arg(long, default_value = "demo")]
+    pub source: String,
+    /// Number of streams.
+    #[arg(long, default_value_t = 1)]
+    pub streams: usize,
+    /// Messages per second per stream.
+    #[arg(long, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<Duration>,
+}
+
+/// A flag set by Ctrl-C (SIGINT) or SIGTERM, so long commands end cleanly
+/// (a recording gets its summary and footer).
+pub fn stop_on_signals() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&stop);
+    let spawned = std::thread::Builder::new().name("lpnav-signals".into()).spawn(move || {
+        let runtime = match tokio::runtime::Builder::new_current_thread().enable_io().build() {
+            Ok(rt) => rt,
+            Err(e) => {
+                eprintln!("lpnav-telemetry: cannot watch for Ctrl-C ({e}); stop with --duration");
+                return;
+            }
+        };
+        runtime.block_on(async {
+            let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    eprintln!("lpnav-telemetry: cannot watch for SIGTERM: {e}");
+                    None
+                }
+            };
+            let terminated = async {
+                match term.as_mut() {
+                    Some(s) => {
+                        s.recv().await;
+                    }
+                    None => std::future::pending::<()>().await,
+                }
+            };
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = terminated => {}
+            }
+        });
+        flag.store(true, Ordering::Relaxed);
+    });
+    if let Err(e) = spawned {
+        eprintln!("lpnav-telemetry: cannot start the signal thread ({e}); stop with --duration");
+    }
+    stop
+}
+
+/// `watch`: the live view (or JSON lines), then a summary.
+pub fn run_watch(bus_args: &BusArgs, args: &WatchArgs) -> Result<(), TelemetryError> {
+    let bus = bus_args.open("telemetry", "telemetry-watch")?;
+    let stop = stop_on_signals();
+    let options = WatchOptions { key_expr: args.key.clone(), json: args.json, duration: args.duration, ..Default::default() };
+    let stdout = std::io::stdout();
+    let fancy = !args.json && stdout.is_terminal();
+    let mut out = stdout.lock();
+    if fancy {
+        // Alternate screen, cursor hidden; restored before the summary.
+        out.write_all(b"\x1b[?1049h\x1b[?25l").map_err(TelemetryError::Output)?;
+    }
+    let result = watch(&bus, &options, &stop, &mut out);
+    if fancy {
+        out.write_all(b"\x1b[?25h\x1b[?1049l").map_err(TelemetryError::Output)?;
+        out.flush().map_err(TelemetryError::Output)?;
+    }
+    drop(out);
+    let summary = result?;
+    // JSON goes to stdout for piping: keep the summary out of it.
+    if args.json {
+        eprint!("{summary}");
+    } else {
+        print!("{summary}");
+    }
+    bus.close()?;
+    Ok(())
+}
+
+/// `record`: MCAP until Ctrl-C or the duration, then a summary.
+pub fn run_record(bus_args: &BusArgs, args: &RecordArgs) -> Result<(), TelemetryError> {
+    let bus = bus_args.open("telemetry", "telemetry-record")?;
+    let stop = stop_on_signals();
+    let options = RecordOptions {
+        key_expr: args.key.clone(),
+        compression: args.compression,
+        duration: args.duration,
+        progress: std::io::stderr().is_terminal(),
+        ..Default::default()
+    };
+    eprintln!("lpnav-telemetry: recording `{}` to {} (Ctrl-C to stop)", args.key, args.out.display());
+    let summary = record(&bus, &args.out, &options, &stop)?;
+    print!("{summary}");
+    bus.close()?;
+    Ok(())
+}
+
+/// `replay`: republish a recording's raw channels at the recorded pace.
+pub fn run_replay(bus_args: &BusArgs, args: &ReplayArgs) -> Result<(), TelemetryError> {
+    let bus = bus_args.open("telemetry", "telemetry-replay")?;
+    let stop = stop_on_signals();
+    let options = ReplayOptions { speed: args.speed, progress: std::io::stderr().is_terminal(), ..Default::default() };
+    let summary = replay(&bus, &args.input, &options, &stop)?;
+    print!("{summary}");
+    bus.close()?;
+    Ok(())
+}
+
+/// `publish-demo`: synthetic telemetry until Ctrl-C or the duration.
+pub fn run_publish_demo(bus_args: &BusArgs, args: &DemoArgs) -> Result<(), TelemetryError> {
+    let bus = bus_args.open(&args.source, "telemetry-demo")?;
+    let stop = stop_on_signals();
+    let options =
+        DemoOptions { source: args.source.clone(), streams: args.streams, rate_hz: args.rate, duration: args.duration };
+    eprintln!(
+        "lpnav-telemetry: publishing {} demo stream(s) at {} Hz on lpnav/{}/telemetry/demo-* (Ctrl-C to stop)",
+        options.streams.max(1),
+        options.rate_hz,
+        options.source
+    );
+    let started = std::time::Instant::now();
+    let sent = publish_demo(&bus, &options, &stop)?;
+    let secs = started.elapsed().as_secs_f64().max(1e-9);
+    println!("published {sent} messages ({:.1}/s) in {secs:.1} s", sent as f64 / secs);
+    bus.close()?;
+    Ok(())
+}
+
+/// The `lpnav-telemetry` binary's arguments.
+#[derive(Debug, clap::Parser)]
+#[command(name = "lpnav-telemetry", version, about = "Watch, record and replay lpnav telemetry over Zenoh")]
+pub struct Cli {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Live view of telemetry streams (or JSON lines with --json).
+    Watch(WatchArgs),
+    /// Record to MCAP (Foxglove channels + lossless raw envelopes).
+    Record(RecordArgs),
+    /// Republish a recording at the recorded pace.
+    Replay(ReplayArgs),
+    /// Publish synthetic 50 Hz telemetry (to try the tools without a robot).
+    PublishDemo(DemoArgs),
+}
+
+impl Cli {
+    pub fn run(&self) -> Result<(), TelemetryError> {
+        match &self.command {
+            Command::Watch(a) => run_watch(&self.bus, a),
+            Command::Record(a) => run_record(&self.bus, a),
+            Command::Replay(a) => run_replay(&self.bus, a),
+            Command::PublishDemo(a) => run_publish_demo(&self.bus, a),
+        }
+    }
+}

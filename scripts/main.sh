@@ -4,4 +4,7 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 scripts/setup.sh
-exec cargo run --locked -q -p lpnav -- "${@:-demo}"
+if [ $# -eq 0 ]; then
+  set -- train --config configs/train/smoke.toml
+fi
+exec cargo run --locked -q -p lpnav -- "$@"

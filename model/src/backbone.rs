@@ -31,7 +31,7 @@ use crate::error::ModelError;
 use crate::layers::{Mlp, RayEncoder, RayEncoderConfig, RayGrid};
 use crate::normalizer::{NormalizerConfig, ObsNormalizer};
 use crate::policy::{ActorCritic, PolicyDims};
-use crate::state::{load_var_store, var_store_state, StateDict};
+use crate::state::{load_network_state, network_state, StateDict};
 use crate::weights::NamedState;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -229,21 +229,15 @@ impl NamedState for BackboneActorCritic {
         serde_json::to_string(&self.config).unwrap_or_default()
     }
     fn state_dict(&self) -> Result<StateDict, ModelError> {
-        let mut dict = StateDict::new();
-        var_store_state(&self.vs, &mut dict)?;
-        self.actor_norm.write_state("actor_obs_norm", &mut dict);
-        self.critic_norm.write_state("critic_obs_norm", &mut dict);
-        Ok(dict)
+        network_state(&self.vs, &[("actor_obs_norm", &self.actor_norm), ("critic_obs_norm", &self.critic_norm)])
     }
     fn load_state_dict(&mut self, state: &StateDict) -> Result<(), ModelError> {
-        state.check_matches(&self.state_dict()?)?;
-        // Statistics are parsed before any parameter changes: all or nothing.
-        let mut actor_norm = self.actor_norm.clone();
-        actor_norm.read_state("actor_obs_norm", state)?;
-        let mut critic_norm = self.critic_norm.clone();
-        critic_norm.read_state("critic_obs_norm", state)?;
-        load_var_store(&self.vs, state)?;
-        (self.actor_norm, self.critic_norm) = (actor_norm, critic_norm);
-        Ok(())
+        let expected = self.state_dict()?;
+        load_network_state(
+            &self.vs,
+            state,
+            &expected,
+            &mut [("actor_obs_norm", &mut self.actor_norm), ("critic_obs_norm", &mut self.critic_norm)],
+        )
     }
 }

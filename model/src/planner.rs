@@ -33,7 +33,7 @@
 use crate::error::ModelError;
 use crate::layers::{Mlp, RayEncoder, RayEncoderConfig, RayGrid};
 use crate::normalizer::{NormalizerConfig, ObsNormalizer};
-use crate::state::{load_var_store, var_store_state, StateDict};
+use crate::state::{load_network_state, network_state, StateDict};
 use crate::weights::NamedState;
 use serde::{Deserialize, Serialize};
 use tch::{nn, nn::Module, Device, Kind, Tensor};
@@ -283,17 +283,10 @@ impl NamedState for PlannerGru {
         serde_json::to_string(&self.config).unwrap_or_default()
     }
     fn state_dict(&self) -> Result<StateDict, ModelError> {
-        let mut dict = StateDict::new();
-        var_store_state(&self.vs, &mut dict)?;
-        self.norm.write_state("obs_norm", &mut dict);
-        Ok(dict)
+        network_state(&self.vs, &[("obs_norm", &self.norm)])
     }
     fn load_state_dict(&mut self, state: &StateDict) -> Result<(), ModelError> {
-        state.check_matches(&self.state_dict()?)?;
-        let mut norm = self.norm.clone();
-        norm.read_state("obs_norm", state)?;
-        load_var_store(&self.vs, state)?;
-        self.norm = norm;
-        Ok(())
+        let expected = self.state_dict()?;
+        load_network_state(&self.vs, state, &expected, &mut [("obs_norm", &mut self.norm)])
     }
 }

@@ -169,3 +169,37 @@ pub(crate) fn load_var_store(vs: &nn::VarStore, dict: &StateDict) -> Result<(), 
     }
     Ok(())
 }
+
+/// A network's whole state: the var store's parameters plus the statistics
+/// of its named normalisers.
+pub(crate) fn network_state(vs: &nn::VarStore, norms: &[(&str, &crate::normalizer::ObsNormalizer)]) -> Result<StateDict, ModelError> {
+    let mut dict = StateDict::new();
+    var_store_state(vs, &mut dict)?;
+    for (prefix, norm) in norms {
+        norm.write_state(prefix, &mut dict);
+    }
+    Ok(dict)
+}
+
+/// Loads [`network_state`] back, all or nothing: names and shapes are
+/// checked against `expected` and every normaliser's statistics are parsed
+/// before any parameter changes.
+pub(crate) fn load_network_state(
+    vs: &nn::VarStore,
+    state: &StateDict,
+    expected: &StateDict,
+    norms: &mut [(&str, &mut crate::normalizer::ObsNormalizer)],
+) -> Result<(), ModelError> {
+    state.check_matches(expected)?;
+    let mut parsed = Vec::with_capacity(norms.len());
+    for (prefix, norm) in norms.iter() {
+        let mut copy = (**norm).clone();
+        copy.read_state(prefix, state)?;
+        parsed.push(copy);
+    }
+    load_var_store(vs, state)?;
+    for ((_, norm), copy) in norms.iter_mut().zip(parsed) {
+        **norm = copy;
+    }
+    Ok(())
+}

@@ -24,6 +24,14 @@ pub fn heading_error(target_heading: f32, current_heading: f32) -> f32 {
     wrap_pi(target_heading - current_heading)
 }
 
+/// Distance from `p` to the segment `a`-`b`.
+pub fn distance_to_segment(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
+    let ab = [b[0] - a[0], b[1] - a[1]];
+    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+    let t = if len2 > 0.0 { (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    distance(p, [a[0] + ab[0] * t, a[1] + ab[1] * t])
+}
+
 /// World-frame direction (heading) from `from` to `to`, rad.
 pub fn world_bearing(from: [f32; 2], to: [f32; 2]) -> f32 {
     (to[1] - from[1]).atan2(to[0] - from[0])

@@ -53,24 +53,39 @@ struct Wire<B> {
     bytes: B,
 }
 
-struct RawBytes(Vec<u8>);
+/// The f32 values of an array, decoded straight from the message bytes
+/// (bincode's borrowing decoder hands us a slice: one copy, no detour
+/// through a byte vector).
+struct F32Values(Vec<f32>);
 
-impl<'de> Deserialize<'de> for RawBytes {
+fn f32s_from_le(bytes: &[u8]) -> Option<Vec<f32>> {
+    if bytes.len() % 4 != 0 {
+        return None;
+    }
+    Some(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+}
+
+impl<'de> Deserialize<'de> for F32Values {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct V;
         impl<'de> serde::de::Visitor<'de> for V {
-            type Value = RawBytes;
+            type Value = F32Values;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
                 f.write_str("a byte string of little-endian f32 values")
             }
-            fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<RawBytes, E> {
-                Ok(RawBytes(v.to_vec()))
+            fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<F32Values, E> {
+                f32s_from_le(v).map(F32Values).ok_or_else(|| {
+                    E::custom(format!("f32 array payload of {} bytes is not a multiple of 4", v.len()))
+                })
             }
-            fn visit_byte_buf<E: serde::de::Error>(self, v: Vec<u8>) -> Result<RawBytes, E> {
-                Ok(RawBytes(v))
+            fn visit_borrowed_bytes<E: serde::de::Error>(self, v: &'de [u8]) -> Result<F32Values, E> {
+                self.visit_bytes(v)
+            }
+            fn visit_byte_buf<E: serde::de::Error>(self, v: Vec<u8>) -> Result<F32Values, E> {
+                self.visit_bytes(&v)
             }
         }
-        d.deserialize_byte_buf(V)
+        d.deserialize_bytes(V)
     }
 }
 
@@ -83,24 +98,19 @@ impl Serialize for ByteSlice<'_> {
 
 impl Serialize for F32Array {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let mut bytes = Vec::with_capacity(self.data.len() * 4);
-        for v in &self.data {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
+        // On little-endian machines the in-memory f32s already are the wire
+        // bytes: no copy before bincode's own.
+        #[cfg(target_endian = "little")]
+        let bytes: std::borrow::Cow<[u8]> = std::borrow::Cow::Borrowed(bytemuck::cast_slice(&self.data));
+        #[cfg(not(target_endian = "little"))]
+        let bytes: std::borrow::Cow<[u8]> = std::borrow::Cow::Owned(self.data.iter().flat_map(|v| v.to_le_bytes()).collect());
         Wire { shape: self.shape.clone(), bytes: ByteSlice(&bytes) }.serialize(s)
     }
 }
 
 impl<'de> Deserialize<'de> for F32Array {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let w = Wire::<RawBytes>::deserialize(d)?;
-        if w.bytes.0.len() % 4 != 0 {
-            return Err(serde::de::Error::custom(format!(
-                "f32 array payload of {} bytes is not a multiple of 4",
-                w.bytes.0.len()
-            )));
-        }
-        let data = w.bytes.0.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-        Ok(F32Array { shape: w.shape, data })
+        let w = Wire::<F32Values>::deserialize(d)?;
+        Ok(F32Array { shape: w.shape, data: w.bytes.0 })
     }
 }

@@ -122,8 +122,9 @@ pub fn encode<M: WireMessage>(header: &Header, message: &M) -> Result<Vec<u8>, E
     out.push(M::KIND as u8);
     out.push(0);
     let enc = |e: bincode::error::EncodeError| EncodeError::Encode { kind: M::KIND, reason: e.to_string() };
-    out.extend_from_slice(&bincode::serde::encode_to_vec(header, config()).map_err(enc)?);
-    out.extend_from_slice(&bincode::serde::encode_to_vec(message, config()).map_err(enc)?);
+    // Straight into the output buffer: no intermediate vector per section.
+    bincode::serde::encode_into_std_write(header, &mut out, config()).map_err(enc)?;
+    bincode::serde::encode_into_std_write(message, &mut out, config()).map_err(enc)?;
     if out.len() > MAX_MESSAGE_BYTES {
         return Err(EncodeError::Oversized { kind: M::KIND, len: out.len(), limit: MAX_MESSAGE_BYTES });
     }
@@ -176,8 +177,9 @@ pub fn decode<M: WireMessage>(bytes: &[u8]) -> Result<Envelope<M>, DecodeError> 
 }
 
 fn decode_body<M: WireMessage>(kind: MessageKind, body: &[u8], total: usize) -> Result<M, DecodeError> {
+    // The borrowing decoder lets f32 arrays decode straight from `body`.
     let (message, used): (M, usize) =
-        bincode::serde::decode_from_slice(body, config()).map_err(|e| body_error(kind, "body", e, total))?;
+        bincode::serde::borrow_decode_from_slice(body, config()).map_err(|e| body_error(kind, "body", e, total))?;
     if used != body.len() {
         return Err(DecodeError::TrailingBytes { kind, extra: body.len() - used });
     }

@@ -1,22 +1,18 @@
-//! Planar angle helpers: wrapping and body-frame bearings.
-
+//! Planar angle helpers, as the teacher calls them. The conventions (and
+//! the code) are `lpnav-nav`'s, so the teacher, the env and the deploy
+//! runtime cannot disagree on a sign.
+#[cfg(test)]
 use std::f32::consts::{PI, TAU};
 
-/// Wraps an angle to [-pi, pi).
+/// Wraps an angle to [-pi, pi] (`lpnav_nav::angles::wrap_pi`).
 pub fn wrap_angle(angle: f32) -> f32 {
-    let wrapped = (angle + PI).rem_euclid(TAU) - PI;
-    // rem_euclid can return TAU itself for inputs a hair below a multiple.
-    if wrapped >= PI {
-        wrapped - TAU
-    } else {
-        wrapped
-    }
+    lpnav_nav::angles::wrap_pi(angle)
 }
 
 /// Signed bearing of world point `target` seen from a robot at (`x`, `y`)
-/// with heading `yaw`: positive to the left, in [-pi, pi).
+/// with heading `yaw`: positive to the left.
 pub fn body_bearing(x: f32, y: f32, yaw: f32, target: [f32; 2]) -> f32 {
-    wrap_angle((target[1] - y).atan2(target[0] - x) - yaw)
+    lpnav_nav::angles::body_bearing(lpnav_proto::layout::Pose2 { x, y, yaw }, target)
 }
 
 #[cfg(test)]

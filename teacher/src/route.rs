@@ -235,12 +235,7 @@ impl RoutePlanner {
     }
 }
 
-fn distance_to_segment(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
-    let ab = [b[0] - a[0], b[1] - a[1]];
-    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-    let t = if len2 > 0.0 { (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
-    dist(p, [a[0] + ab[0] * t, a[1] + ab[1] * t])
-}
+use lpnav_nav::angles::distance_to_segment;
 
 #[cfg(test)]
 mod tests {

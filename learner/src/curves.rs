@@ -58,14 +58,25 @@ impl ScalarLog {
         Ok(())
     }
 
-    /// Reward, episode length and tracking curves against iteration.
+    /// One panel per curve (reward, episode length, goal-velocity tracking,
+    /// env-steps/s), stacked, against iteration.
     pub fn save_png(&self, path: &Path) -> Result<(), lpnav_plot::PlotError> {
         let series = |col: usize| self.rows.iter().filter(|r| r[col].is_finite()).map(|r| [r[0], r[col]]).collect::<Vec<_>>();
-        LinePlot::new("lpnav training")
-            .x_label("iteration")
-            .series("mean reward", series(4))
-            .series("episode length / 100", series(5).into_iter().map(|[x, y]| [x, y / 100.0]).collect::<Vec<_>>())
-            .series("goal-velocity tracking (sum per episode)", series(15))
-            .save_png(path, 900, 500)
+        let panels = [
+            ("mean episode reward", 4usize),
+            ("mean episode length (policy steps)", 5),
+            ("track_goal_velocity per episode", 15),
+            ("env steps / s", 3),
+        ];
+        let (w, h) = (900u32, 260u32);
+        let mut stacked = lpnav_plot::Canvas::new(w, h * panels.len() as u32, lpnav_plot::Rgba::WHITE);
+        for (k, (title, col)) in panels.into_iter().enumerate() {
+            let panel = LinePlot::new(title).x_label("PPO iteration").series(title, series(col)).render(w, h);
+            for (i, c) in panel.pixels().enumerate() {
+                let (x, y) = (i as u32 % w, i as u32 / w);
+                stacked.put_pixel(x as i64, (y + k as u32 * h) as i64, c);
+            }
+        }
+        stacked.save_png(path)
     }
 }

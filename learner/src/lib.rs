@@ -22,3 +22,11 @@ mod rundir;
 
 pub use learner::{run_learner, LagHistogram, LearnerConfig, LearnerError, LearnerSummary};
 pub use rundir::RunDir;
+
+/// Redraws `curves.png` of a run from its `scalars.csv`.
+pub fn redraw_curves(dir: &RunDir) -> Result<std::path::PathBuf, LearnerError> {
+    let io = |source| LearnerError::Io { path: dir.scalars().display().to_string(), source };
+    let log = curves::ScalarLog::open(&dir.scalars(), true).map_err(io)?;
+    log.save_png(&dir.curves()).map_err(|e| LearnerError::Io { path: dir.curves().display().to_string(), source: std::io::Error::other(e.to_string()) })?;
+    Ok(dir.curves())
+}

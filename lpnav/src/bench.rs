@@ -66,8 +66,18 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let t = Instant::now();
     let mesh = scene::load_mesh_model(16).context("mesh model")?;
     let mesh_load = t.elapsed().as_secs_f64();
-    let rows = [measure("training model (primitive colliders)", train, args.seconds)?, measure("menagerie mesh model", mesh, args.seconds)?];
-    println!("| model | mj_step/s | step us | collision us | constraint us | position us |");
+    // Interleaved rounds, median per model: the machine is shared and single
+    // runs varied by up to 35% here.
+    let mut runs: [Vec<Row>; 2] = [vec![], vec![]];
+    for _ in 0..3 {
+        runs[0].push(measure("training model (primitive colliders)", train.try_clone().context("copy")?, args.seconds)?);
+        runs[1].push(measure("menagerie mesh model", mesh.try_clone().context("copy")?, args.seconds)?);
+    }
+    let rows = runs.map(|mut r| {
+        r.sort_by(|a, b| a.steps_per_s.total_cmp(&b.steps_per_s));
+        r.swap_remove(1)
+    });
+    println!("| model (median of 3 interleaved runs) | mj_step/s | step us | collision us | constraint us | position us |");
     println!("|---|---|---|---|---|---|");
     for r in &rows {
         println!(

@@ -38,6 +38,11 @@ enum Command {
     Learner(train::LearnerArgs),
     /// An actor process (multi-machine runs).
     Actor(train::ActorArgs),
+    /// Redraw a run's curves.png from its scalars.csv.
+    Curves {
+        /// The run directory, e.g. runs/smoke.
+        run_dir: PathBuf,
+    },
     /// Top-down PNG of a layout with the robot's path, goal and ray returns.
     Render(render::RenderArgs),
     /// Live view of telemetry from robots, actors or a replay (--json for lines).
@@ -80,6 +85,11 @@ pub fn run_cli() -> Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Render(args) => render::run(args),
         Command::Train(args) => train::train(args),
+        Command::Curves { run_dir } => {
+            let dir = lpnav_learner::RunDir::create(&run_dir)?;
+            println!("wrote {}", lpnav_learner::redraw_curves(&dir)?.display());
+            Ok(())
+        }
         Command::Learner(args) => train::learner(args),
         Command::Actor(args) => train::actor(args),
         Command::Describe { what } => match what.as_str() {

@@ -437,8 +437,8 @@ impl G1Env {
                 self.reset()?;
             }
             None => {
-                let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
-                self.sensor.observe(dt, &mut self.rng, |out| caster.cast(model, data, state.base_pos, &state.base_rot, out));
+                let (model, data, state, caster, boxes) = (&self.model, &self.data, &self.state, &self.caster, &self.layout.obstacles);
+                self.sensor.observe(dt, &mut self.rng, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, out));
                 self.update_command(None);
             }
         }

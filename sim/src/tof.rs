@@ -7,6 +7,7 @@
 use crate::scene::OBSTACLE_GROUP;
 use crate::state::body_to_world;
 use lpnav_mujoco::{Data, Model, NGROUP};
+use lpnav_proto::layout::BoxObstacle;
 
 /// One mounted 8x8 group: origin and ray directions in the base frame.
 #[derive(Debug, Clone)]
@@ -31,12 +32,22 @@ impl TofCaster {
     }
 
     /// Writes the distance of each zone in metres into `out` (len = 64 per
-    /// group), `f32::INFINITY` where nothing is within range.
-    pub fn cast(&self, model: &Model, data: &Data, base_pos: [f64; 3], base_rot: &[f64; 9], out: &mut [f32]) {
+    /// group), `f32::INFINITY` where nothing is within range. `obstacles`
+    /// are the layout's boxes (the only geoms the rays see): a group whose
+    /// origin is farther than the range from every box footprint cannot hit
+    /// anything, and is not cast at all (exact, and the common case on the
+    /// flat stage and in open space).
+    pub fn cast(&self, model: &Model, data: &Data, base_pos: [f64; 3], base_rot: &[f64; 9], obstacles: &[BoxObstacle], out: &mut [f32]) {
         let mut k = 0;
         for g in &self.grids {
             let o = body_to_world(base_rot, g.origin_base);
             let origin = [base_pos[0] + o[0], base_pos[1] + o[1], base_pos[2] + o[2]];
+            let reach = self.range as f32 + 0.01;
+            if !obstacles.iter().any(|b| b.signed_distance([origin[0] as f32, origin[1] as f32]) <= reach) {
+                out[k..k + g.dirs_base.len()].fill(f32::INFINITY);
+                k += g.dirs_base.len();
+                continue;
+            }
             for d in &g.dirs_base {
                 let w = body_to_world(base_rot, *d);
                 out[k] = match data.ray(model, origin, w, Some(&self.mask), true, -1) {

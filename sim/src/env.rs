@@ -162,6 +162,9 @@ pub struct G1Env {
     last_action: Vec<f32>,
     action: Vec<f32>,
     joint_limits: Vec<[f32; 2]>,
+    /// f32 copies of the joint state for the reward terms (reused buffers).
+    joint_pos_f32: Vec<f32>,
+    joint_vel_f32: Vec<f32>,
     /// Command before and after the safety filter, and the filter's state.
     raw_cmd: Command,
     cmd: Command,
@@ -220,6 +223,8 @@ impl G1Env {
             last_action: vec![0.0; 29],
             action: vec![0.0; 29],
             joint_limits: g1.limits.iter().map(|l| [l[0] as f32, l[1] as f32]).collect(),
+            joint_pos_f32: vec![0.0; 29],
+            joint_vel_f32: vec![0.0; 29],
             raw_cmd: Command::default(),
             cmd: Command::default(),
             filter_state: FilterState::default(),
@@ -376,15 +381,18 @@ impl G1Env {
             })
         };
         let failed = matches!(end, Some(EpisodeEnd::Fall | EpisodeEnd::HardCollision));
-        let jp: Vec<f32> = self.state.joint_pos.iter().map(|&x| x as f32).collect();
-        let jv: Vec<f32> = self.state.joint_vel.iter().map(|&x| x as f32).collect();
+        for (i, (&q, &qd)) in self.state.joint_pos.iter().zip(&self.state.joint_vel).enumerate() {
+            self.joint_pos_f32[i] = q as f32;
+            self.joint_vel_f32[i] = qd as f32;
+        }
+        let (jp, jv) = (&self.joint_pos_f32, &self.joint_vel_f32);
         let rs = RewardState {
             base_lin_vel_b: f32s(self.state.lin_vel_body),
             yaw_rate: self.state.ang_vel_body[2] as f32,
             projected_gravity_b: f32s(self.state.projected_gravity),
             command: self.cmd,
-            joint_pos: &jp,
-            joint_vel: &jv,
+            joint_pos: jp,
+            joint_vel: jv,
             joint_limits: &self.joint_limits,
             last_action: &self.last_action,
             action: &self.action,
@@ -483,6 +491,12 @@ impl G1Env {
         let (nx, ny) = HEIGHT_SCAN;
         let h = self.cfg.height_scan_spacing_m;
         let bz = self.state.base_pos[2] as f32;
+        // Only boxes whose footprint comes within the scan's half-diagonal
+        // can lie under a scan point.
+        let reach = h * (((nx * nx + ny * ny) as f32).sqrt() / 2.0) + 0.01;
+        let base_xy = [self.state.base_pos[0] as f32, self.state.base_pos[1] as f32];
+        let near: Vec<&lpnav_proto::layout::BoxObstacle> =
+            self.layout.obstacles.iter().filter(|o| o.signed_distance(base_xy) <= reach).collect();
         for i in 0..nx {
             for j in 0..ny {
                 let lx = (i as f32 - (nx - 1) as f32 / 2.0) * h;
@@ -491,9 +505,7 @@ impl G1Env {
                     self.state.base_pos[0] as f32 + cy * lx - sy * ly,
                     self.state.base_pos[1] as f32 + sy * lx + cy * ly,
                 ];
-                let ground = self
-                    .layout
-                    .obstacles
+                let ground = near
                     .iter()
                     .filter(|o| o.signed_distance(p) <= 0.0)
                     .map(|o| o.height)

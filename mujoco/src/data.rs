@@ -263,6 +263,29 @@ impl Data {
         (dist >= 0.0 && geom >= 0).then_some(RayHit { dist, geom: geom as usize })
     }
 
+    /// Intersects one ray with one geom (MuJoCo's `mju_rayGeom` on the geom's
+    /// current pose): the distance in units of `|dir|`, or None on a miss.
+    /// Cheaper than [`ray`](Self::ray) when the candidate geoms are known.
+    pub fn ray_geom(&self, model: &Model, geom: usize, pnt: [f64; 3], dir: [f64; 3]) -> Option<f64> {
+        self.check(model);
+        let d = self.raw();
+        let n = self.ngeom;
+        assert!(geom < n, "geom {geom} out of range ({n} geoms)");
+        // SAFETY: geom_xpos/xmat hold 3/9 values per geom; model arrays 3 per geom.
+        let dist = unsafe {
+            ffi::mju_rayGeom(
+                d.geom_xpos.add(3 * geom),
+                d.geom_xmat.add(9 * geom),
+                model.geom_size().as_ptr().add(3 * geom),
+                pnt.as_ptr(),
+                dir.as_ptr(),
+                model.geom_type()[geom],
+                std::ptr::null_mut(),
+            )
+        };
+        (dist >= 0.0).then_some(dist)
+    }
+
     /// Casts `dirs.len() / 3` rays from one point. Writes the distance of each
     /// into `dist` (-1 for no hit within `cutoff`) and the geom id into `geom`
     /// (-1 for none). MuJoCo's cutoff does not prune infinite planes (a floor

@@ -299,6 +299,10 @@ impl G1Env {
         self.sensor.held()
     }
     /// Command before the safety filter, after it, and the filter's state.
+    /// The ToF caster and pool geoms (for tests that compare casting paths).
+    pub fn tof(&self) -> (&TofCaster, &[usize]) {
+        (&self.caster, &self.pool.geoms)
+    }
     pub fn command(&self) -> (Command, Command, FilterState) {
         (self.raw_cmd, self.cmd, self.filter_state)
     }
@@ -445,8 +449,9 @@ impl G1Env {
                 self.reset()?;
             }
             None => {
-                let (model, data, state, caster, boxes) = (&self.model, &self.data, &self.state, &self.caster, &self.layout.obstacles);
-                self.sensor.observe(dt, &mut self.rng, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, out));
+                let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
+                let (boxes, geoms) = (&self.layout.obstacles, &self.pool.geoms);
+                self.sensor.observe(dt, &mut self.rng, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
                 self.update_command(None);
             }
         }

@@ -1,9 +1,11 @@
 //! The three ToF groups cast with MuJoCo rays against the obstacle group.
 //!
-//! One `mj_ray` per zone rather than `mj_multiRay`: measured here, MuJoCo
-//! 4.0.0's `mj_multiRay` misses geoms of mocap bodies (our obstacle pool)
-//! entirely, and per the shared baselines it is no faster than 192 single
-//! rays anyway.
+//! Not `mj_multiRay`: measured here, MuJoCo 4.0.0's `mj_multiRay` misses
+//! geoms of mocap bodies (our obstacle pool) entirely. The rays see only the
+//! pool's boxes, and the layout says where they are, so each group
+//! intersects its rays with MuJoCo's own ray-geom routine (`mju_rayGeom`)
+//! on just the boxes within range: the same distances `mj_ray` returns for
+//! the obstacle group, without testing all 44 geoms of the model per ray.
 use crate::scene::OBSTACLE_GROUP;
 use crate::state::body_to_world;
 use lpnav_mujoco::{Data, Model, NGROUP};
@@ -37,17 +39,48 @@ impl TofCaster {
     /// origin is farther than the range from every box footprint cannot hit
     /// anything, and is not cast at all (exact, and the common case on the
     /// flat stage and in open space).
-    pub fn cast(&self, model: &Model, data: &Data, base_pos: [f64; 3], base_rot: &[f64; 9], obstacles: &[BoxObstacle], out: &mut [f32]) {
+    /// `pool_geoms[i]` is the geom of `obstacles[i]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn cast(
+        &self,
+        model: &Model,
+        data: &Data,
+        base_pos: [f64; 3],
+        base_rot: &[f64; 9],
+        obstacles: &[BoxObstacle],
+        pool_geoms: &[usize],
+        out: &mut [f32],
+    ) {
         let mut k = 0;
+        let mut near: Vec<usize> = Vec::with_capacity(obstacles.len());
         for g in &self.grids {
             let o = body_to_world(base_rot, g.origin_base);
             let origin = [base_pos[0] + o[0], base_pos[1] + o[1], base_pos[2] + o[2]];
             let reach = self.range as f32 + 0.01;
-            if !obstacles.iter().any(|b| b.signed_distance([origin[0] as f32, origin[1] as f32]) <= reach) {
-                out[k..k + g.dirs_base.len()].fill(f32::INFINITY);
-                k += g.dirs_base.len();
-                continue;
+            near.clear();
+            near.extend(
+                obstacles
+                    .iter()
+                    .zip(pool_geoms)
+                    .filter(|(b, _)| b.signed_distance([origin[0] as f32, origin[1] as f32]) <= reach)
+                    .map(|(_, &geom)| geom),
+            );
+            for d in &g.dirs_base {
+                let w = body_to_world(base_rot, *d);
+                let hit = near.iter().filter_map(|&geom| data.ray_geom(model, geom, origin, w)).fold(f64::INFINITY, f64::min);
+                out[k] = if hit <= self.range { hit as f32 } else { f32::INFINITY };
+                k += 1;
             }
+        }
+    }
+
+    /// The same cast with `mj_ray` over the whole obstacle group: the
+    /// reference the fast path is tested against.
+    pub fn cast_reference(&self, model: &Model, data: &Data, base_pos: [f64; 3], base_rot: &[f64; 9], out: &mut [f32]) {
+        let mut k = 0;
+        for g in &self.grids {
+            let o = body_to_world(base_rot, g.origin_base);
+            let origin = [base_pos[0] + o[0], base_pos[1] + o[1], base_pos[2] + o[2]];
             for d in &g.dirs_base {
                 let w = body_to_world(base_rot, *d);
                 out[k] = match data.ray(model, origin, w, Some(&self.mask), true, -1) {

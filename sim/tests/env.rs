@@ -208,3 +208,25 @@ fn same_seed_same_rollout() {
     assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "rollouts differ");
     assert!(a.iter().all(|v| v.is_finite()));
 }
+
+#[test]
+fn fast_ray_path_equals_mj_ray_over_the_obstacle_group() {
+    let mut cfg = stiff();
+    for family in [LayoutFamily::Indoor, LayoutFamily::OpenWall] {
+        cfg.family = family;
+        for seed in 0..4 {
+            cfg.seed = seed;
+            let mut env = G1Env::new(base(), &cfg, 0).unwrap();
+            env.step(&[0.0; 29]).unwrap();
+            let s = env.state();
+            let (caster, geoms) = env.tof();
+            let (mut fast, mut reference) = ([0f32; 192], [0f32; 192]);
+            caster.cast(env.model(), env.data(), s.base_pos, &s.base_rot, &env.layout().obstacles, geoms, &mut fast);
+            caster.cast_reference(env.model(), env.data(), s.base_pos, &s.base_rot, &mut reference);
+            for i in 0..192 {
+                let same = (fast[i].is_infinite() && reference[i].is_infinite()) || (fast[i] - reference[i]).abs() < 1e-6;
+                assert!(same, "{family:?} seed {seed} zone {i}: fast {} vs mj_ray {}", fast[i], reference[i]);
+            }
+        }
+    }
+}

@@ -12,7 +12,8 @@ use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
-    /// What to benchmark: `sim`.
+    /// What to benchmark: `sim` (raw MuJoCo vs the training model) or
+    /// `deploy` (control-loop step time and telemetry latency).
     what: String,
     /// Simulated seconds per measurement.
     #[arg(long, default_value_t = 10.0)]
@@ -57,7 +58,13 @@ fn measure(name: &str, mut model: Model, seconds: f64) -> Result<Row> {
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
-    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`", args.what);
+    if args.what == "deploy" {
+        let steps = (args.seconds * 50.0).round().max(50.0) as usize;
+        let rows = lpnav_deploy::bench::run_bench(steps, steps, 50.0)?;
+        print!("{}", lpnav_deploy::bench::format_table(&rows));
+        return Ok(());
+    }
+    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim` or `lpnav bench deploy`", args.what);
     lpnav_mujoco::enable_timers();
     let cache = scene::default_cache_dir();
     let t = Instant::now();

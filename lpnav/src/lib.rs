@@ -66,6 +66,11 @@ enum Command {
         #[command(flatten)]
         args: lpnav_telemetry::cli::ReplayArgs,
     },
+    /// The deploy runtime on the simulated G1: 50 Hz loop, safety filter,
+    /// damping mode, stale-command stop, telemetry (sim2sim).
+    Deploy(lpnav_deploy::cli::DeployArgs),
+    /// Stream a body-frame goal to a deployed robot (it stops when the stream ends).
+    Goal(lpnav_deploy::cli::GoalArgs),
     /// Plan a layout with the A-star teacher and draw it to a PNG.
     Plan {
         /// Layout spec, TOML or JSON (see configs/layouts/).
@@ -115,6 +120,8 @@ pub fn run_cli() -> Result<()> {
             println!("wrote {}", png.display());
             Ok(())
         }
+        Command::Deploy(args) => lpnav_deploy::cli::run_deploy(&args),
+        Command::Goal(args) => lpnav_deploy::cli::run_goal(&args),
         Command::Telemetry { bus, args } => Ok(lpnav_telemetry::cli::run_watch(&bus, &args)?),
         Command::Record { bus, args } => Ok(lpnav_telemetry::cli::run_record(&bus, &args)?),
         Command::Replay { bus, args } => Ok(lpnav_telemetry::cli::run_replay(&bus, &args)?),

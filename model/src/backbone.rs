@@ -154,11 +154,21 @@ impl BackboneActorCritic {
     /// metadata), e.g. for deployment.
     pub fn load_file(path: &Path, device: Device) -> Result<(Self, crate::weights::WeightsFileInfo), ModelError> {
         let file = crate::weights::TensorFile::read(path)?;
-        let info = crate::weights::WeightsFileInfo::from_file(path, &file)?;
+        Self::from_tensor_file(path, &file, device)
+    }
+
+    /// Rebuilds a network from an already-read weights file (`path` names
+    /// it in errors).
+    pub fn from_tensor_file(
+        path: &Path,
+        file: &crate::weights::TensorFile,
+        device: Device,
+    ) -> Result<(Self, crate::weights::WeightsFileInfo), ModelError> {
+        let info = crate::weights::WeightsFileInfo::from_file(path, file)?;
         let config: BackboneConfig = serde_json::from_str(&info.config_json)
             .map_err(|e| ModelError::File { path: path.into(), reason: format!("backbone config: {e}") })?;
         let mut net = Self::new(config, device)?;
-        let info = net.load_tensor_file(path, &file)?;
+        let info = net.load_tensor_file(path, file)?;
         Ok((net, info))
     }
 

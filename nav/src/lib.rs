@@ -58,6 +58,7 @@ pub mod command;
 pub mod config;
 pub mod error;
 pub mod metrics;
+pub mod planner_obs;
 pub mod proxy;
 pub mod raygrid;
 pub mod reward;

@@ -4,9 +4,16 @@
 //! default mounts, 12 Hz hold) and passing the same [`SafetyFilter`]. It runs
 //! the `LayoutSpec` scenes without a physics engine, for fast planner and
 //! teacher experiments and for tests of the navigation stack.
+//!
+//! The proxy has no joints, but the dead-reckoning planner's `nu` is the
+//! hip-pitch and knee velocities of both legs (sim `DR_JOINTS`), from which
+//! it must infer how fast it walks. A [`GaitOscillator`] therefore
+//! synthesises those four velocities from the body's forward speed (see
+//! its docs), so the DR planner trains and runs on the proxy with the same
+//! information it has on the robot.
 use crate::angles::{rotate_body_to_world, wrap_pi};
 use crate::error::{check, ConfigError};
-use crate::raygrid::{rot_z, RayFrame, RayGeometry, RaySensor, SensorConfig};
+use crate::raygrid::{rot_z, standard_normal, RayFrame, RayGeometry, RaySensor, SensorConfig};
 use crate::safety::{SafetyFilter, SafetyFilterConfig};
 use crate::{seeded_rng, NavConfig, NavRng};
 use lpnav_proto::layout::{LayoutSpec, Pose2};
@@ -122,6 +129,10 @@ pub struct ProxyStep {
     pub contact_brush: bool,
     /// Footprint overlap deeper than the hard-collision depth.
     pub hard_collision: bool,
+    /// Synthetic joint velocities of the DR planner's joints, rad/s, in the
+    /// sim's `DR_JOINTS` order (left hip pitch, left knee, right hip pitch,
+    /// right knee), from the [`GaitOscillator`] at the step's forward speed.
+    pub joint_vel: [f32; GAIT_JOINTS],
 }
 
 /// The planar proxy of the G1.
@@ -135,6 +146,7 @@ pub struct ProxyBody {
     pose: Pose2,
     v_body: [f32; 2],
     yaw_rate: f32,
+    gait: GaitOscillator,
 }
 
 impl ProxyBody {
@@ -152,6 +164,7 @@ impl ProxyBody {
         proxy.validate("proxy")?;
         let sensor = RaySensor::new(sensors)?;
         let filter = SafetyFilter::new(safety, &sensors.grid)?;
+        let gait = GaitOscillator::new(GaitConfig::default(), proxy_seed_for_gait(proxy.seed))?;
         Ok(Self {
             geometry: RayGeometry::new(&sensors.grid, &sensors.mounts),
             sensor,
@@ -161,7 +174,36 @@ impl ProxyBody {
             pose: Pose2::default(),
             v_body: [0.0; 2],
             yaw_rate: 0.0,
+            gait,
         })
+    }
+
+    /// Replaces the gait oscillator's parameters (validated; the phase
+    /// restarts). The default is [`GaitConfig::default`]; the gait is kept
+    /// out of [`ProxyBodyConfig`] so `configs/nav.toml` stays the G1's file.
+    pub fn set_gait(&mut self, gait: GaitConfig) -> Result<(), ConfigError> {
+        self.gait = GaitOscillator::new(gait, proxy_seed_for_gait(self.cfg.seed))?;
+        Ok(())
+    }
+
+    /// The gait oscillator (phase and parameters).
+    pub fn gait(&self) -> &GaitOscillator {
+        &self.gait
+    }
+
+    /// Switches the command-side safety filter on or off without rebuilding
+    /// the body (the "no safety filter" ablation reuses the same bodies).
+    pub fn set_safety_filter(&mut self, enabled: bool) -> Result<(), ConfigError> {
+        if self.filter.config().enabled != enabled {
+            let cfg = SafetyFilterConfig { enabled, ..self.filter.config().clone() };
+            self.filter = SafetyFilter::new(cfg, self.sensor.grid())?;
+        }
+        Ok(())
+    }
+
+    /// Whether the safety filter limits commands.
+    pub fn safety_filter(&self) -> bool {
+        self.filter.config().enabled
     }
 
     pub fn config(&self) -> &ProxyBodyConfig {
@@ -172,9 +214,10 @@ impl ProxyBody {
         self.pose
     }
 
-    /// Restarts the noise RNG (for per-episode reproducibility).
+    /// Restarts the noise RNGs (for per-episode reproducibility).
     pub fn reseed(&mut self, seed: u64) {
         self.rng = seeded_rng(seed);
+        self.gait.reseed(proxy_seed_for_gait(seed));
     }
 
     /// Places the body at rest at `pose`; the next step takes a fresh reading.
@@ -183,6 +226,7 @@ impl ProxyBody {
         self.v_body = [0.0; 2];
         self.yaw_rate = 0.0;
         self.sensor.reset();
+        self.gait.reset();
     }
 
     /// The planar velocity and yaw rate the body tracks for a filtered command.
@@ -239,6 +283,7 @@ impl ProxyBody {
         let clearance_m = layout.clearance([self.pose.x, self.pose.y]) - c.footprint_radius_m;
         let hard_collision = clearance_m < -c.hard_penetration_m;
         let contact_brush = !hard_collision && clearance_m < c.brush_margin_m;
+        let joint_vel = self.gait.step(self.v_body[0], dt);
         ProxyStep {
             pose: self.pose,
             v_body: self.v_body,
@@ -250,7 +295,177 @@ impl ProxyBody {
             clearance_m,
             contact_brush,
             hard_collision,
+            joint_vel,
         }
+    }
+}
+
+/// Joints the [`GaitOscillator`] drives (the sim's `DR_JOINTS`).
+pub const GAIT_JOINTS: usize = 4;
+
+/// The gait's own RNG stream: separate from the ray noise so that turning
+/// gait noise on or off leaves the sensor readings of a seed unchanged.
+fn proxy_seed_for_gait(seed: u64) -> u64 {
+    seed ^ 0x6a17_0000_0000_0001
+}
+
+/// Parameters of the synthetic gait. Defaults approximate a G1 walking gait
+/// (stride cadence and joint swing rise with speed, as in human and humanoid
+/// walking); the exact numbers matter less than the monotone speed
+/// dependence the DR planner has to read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GaitConfig {
+    /// Stride frequency when standing, Hz. 1.0: a trained backbone keeps
+    /// stepping in place at zero speed (turning, waiting), a little slower
+    /// than its 0.8 s walking clock.
+    pub stride_hz_at_rest: f32,
+    /// Increase of the stride frequency per m/s of forward speed, Hz s/m.
+    /// 0.5: about 1.5 Hz at 1 m/s, 2.5 Hz at 3 m/s (cadence grows with speed).
+    pub stride_hz_per_mps: f32,
+    /// Hip-pitch swing amplitude when stepping in place, rad. 0.05: the legs
+    /// lift but barely swing.
+    pub hip_amplitude_at_rest_rad: f32,
+    /// Increase of the hip-pitch amplitude per m/s, rad s/m. 0.3: about
+    /// +-20 deg of hip swing at 1 m/s, in line with human walking.
+    pub hip_amplitude_per_mps: f32,
+    /// Knee amplitude as a multiple of the hip amplitude. 1.3: the knee flexes
+    /// more than the hip swings during swing phase.
+    pub knee_to_hip_ratio: f32,
+    /// Knee phase lag behind the hip, rad. pi/2: the knee flexes while the
+    /// hip swings through, so (hip, knee / ratio) of one leg trace a circle
+    /// and the swing speed is readable from a single sample.
+    pub knee_phase_lag_rad: f32,
+    /// Forward speed the oscillator tracks is clipped to this, m/s (the
+    /// curriculum's final 3 m/s): beyond it the gait would be extrapolated.
+    pub max_speed_mps: f32,
+    /// Gaussian noise on every joint velocity, rad/s. 0.1: encoder
+    /// differentiation noise and gait irregularity, ~2 % of the swing at
+    /// 1 m/s. 0 makes the signal deterministic.
+    pub noise_std_rps: f32,
+}
+
+impl Default for GaitConfig {
+    fn default() -> Self {
+        Self {
+            stride_hz_at_rest: 1.0,
+            stride_hz_per_mps: 0.5,
+            hip_amplitude_at_rest_rad: 0.05,
+            hip_amplitude_per_mps: 0.3,
+            knee_to_hip_ratio: 1.3,
+            knee_phase_lag_rad: std::f32::consts::FRAC_PI_2,
+            max_speed_mps: 3.0,
+            noise_std_rps: 0.1,
+        }
+    }
+}
+
+impl GaitConfig {
+    /// Range-checks every field; an error names it as `{prefix}.field`.
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        let f = |name: &str| format!("{prefix}.{name}");
+        check::positive(&f("stride_hz_at_rest"), self.stride_hz_at_rest)?;
+        check::non_negative(&f("stride_hz_per_mps"), self.stride_hz_per_mps)?;
+        check::non_negative(&f("hip_amplitude_at_rest_rad"), self.hip_amplitude_at_rest_rad)?;
+        check::non_negative(&f("hip_amplitude_per_mps"), self.hip_amplitude_per_mps)?;
+        check::non_negative(&f("knee_to_hip_ratio"), self.knee_to_hip_ratio)?;
+        check::finite(&f("knee_phase_lag_rad"), self.knee_phase_lag_rad)?;
+        check::non_negative(&f("max_speed_mps"), self.max_speed_mps)?;
+        check::non_negative(&f("noise_std_rps"), self.noise_std_rps)
+    }
+}
+
+/// A synthetic walking gait for the joint-free proxy: the velocities of
+/// left/right hip pitch and knee as phase oscillators whose stride frequency
+/// and amplitude rise with forward speed, left and right in anti-phase.
+///
+/// Why: on the robot, dead reckoning works because the stride rhythm of the
+/// legs encodes walking speed; the DR planner sees only those joint
+/// velocities (no body velocity) and its velocity head learns to read speed
+/// from them. The proxy integrates planar velocity directly, so without this
+/// signal the DR variant would be blind to its own speed and could not be
+/// trained or compared on the proxy at all. With joint angle
+/// `q = A(v) sin(phi)` and `phi' = 2 pi f(v)`, the velocity is
+/// `q' = 2 pi f(v) A(v) cos(phi)`: its amplitude grows with speed through
+/// both factors, as on the robot.
+#[derive(Debug, Clone)]
+pub struct GaitOscillator {
+    cfg: GaitConfig,
+    /// Stride phase of the left leg, rad in [0, 2 pi); the right leg is pi behind.
+    phase: f32,
+    rng: NavRng,
+}
+
+impl GaitOscillator {
+    pub fn new(cfg: GaitConfig, seed: u64) -> Result<Self, ConfigError> {
+        cfg.validate("gait")?;
+        Ok(Self { cfg, phase: 0.0, rng: seeded_rng(seed) })
+    }
+
+    pub fn config(&self) -> &GaitConfig {
+        &self.cfg
+    }
+
+    /// Left-leg stride phase, rad.
+    pub fn phase(&self) -> f32 {
+        self.phase
+    }
+
+    /// Back to phase zero (a new episode, legs together).
+    pub fn reset(&mut self) {
+        self.phase = 0.0;
+    }
+
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = seeded_rng(seed);
+    }
+
+    /// Stride frequency at forward speed `vx`, Hz. Backward or sideways
+    /// motion steps like standing: only the forward component is walked.
+    pub fn stride_hz(&self, vx: f32) -> f32 {
+        self.cfg.stride_hz_at_rest + self.cfg.stride_hz_per_mps * self.speed(vx)
+    }
+
+    /// Hip-pitch amplitude at forward speed `vx`, rad.
+    pub fn hip_amplitude(&self, vx: f32) -> f32 {
+        self.cfg.hip_amplitude_at_rest_rad + self.cfg.hip_amplitude_per_mps * self.speed(vx)
+    }
+
+    /// Peak hip-pitch velocity at forward speed `vx`, rad/s.
+    pub fn hip_velocity_amplitude(&self, vx: f32) -> f32 {
+        std::f32::consts::TAU * self.stride_hz(vx) * self.hip_amplitude(vx)
+    }
+
+    fn speed(&self, vx: f32) -> f32 {
+        if vx.is_finite() {
+            vx.clamp(0.0, self.cfg.max_speed_mps)
+        } else {
+            0.0
+        }
+    }
+
+    /// Advances the phase by `dt` at forward speed `vx` and returns the four
+    /// joint velocities (left hip, left knee, right hip, right knee), rad/s.
+    pub fn step(&mut self, vx: f32, dt: f32) -> [f32; GAIT_JOINTS] {
+        let omega = std::f32::consts::TAU * self.stride_hz(vx);
+        let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
+        self.phase = (self.phase + omega * dt).rem_euclid(std::f32::consts::TAU);
+        let hip = omega * self.hip_amplitude(vx);
+        let knee = hip * self.cfg.knee_to_hip_ratio;
+        let lag = self.cfg.knee_phase_lag_rad;
+        let right = self.phase + std::f32::consts::PI;
+        let mut out = [
+            hip * self.phase.cos(),
+            knee * (self.phase - lag).cos(),
+            hip * right.cos(),
+            knee * (right - lag).cos(),
+        ];
+        if self.cfg.noise_std_rps > 0.0 {
+            for v in &mut out {
+                *v += self.cfg.noise_std_rps * standard_normal(&mut self.rng);
+            }
+        }
+        out
     }
 }
 
@@ -353,6 +568,76 @@ mod tests {
         let s1 = body.step(Command::default(), &layout, 0.02);
         assert!(!s1.fresh_rays);
         assert_eq!(s1.rays, s0.rays);
+    }
+
+    /// Largest |velocity| of the left hip over `steps` at constant speed.
+    fn peak_hip_velocity(gait: &mut GaitOscillator, vx: f32, steps: usize) -> f32 {
+        (0..steps).map(|_| gait.step(vx, 0.02)[0].abs()).fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn gait_amplitude_grows_with_forward_speed() {
+        let cfg = GaitConfig { noise_std_rps: 0.0, ..GaitConfig::default() };
+        let mut gait = GaitOscillator::new(cfg, 0).unwrap();
+        // 3 s covers at least three strides at every speed.
+        let peaks: Vec<f32> = [0.0, 0.5, 1.0, 2.0].iter().map(|&v| peak_hip_velocity(&mut gait, v, 150)).collect();
+        for w in peaks.windows(2) {
+            assert!(w[1] > 1.5 * w[0], "peaks must rise clearly with speed: {peaks:?}");
+        }
+        // The peak is the analytic 2 pi f(v) A(v) (sampled at 50 Hz, so within a few %).
+        let expect = std::f32::consts::TAU * 1.5 * 0.35;
+        assert!((peaks[2] - expect).abs() < 0.05 * expect, "{} vs {expect}", peaks[2]);
+        assert!((gait.hip_velocity_amplitude(1.0) - expect).abs() < 1e-5);
+        // Stride frequency rises too.
+        assert!(gait.stride_hz(1.2) > gait.stride_hz(0.5));
+    }
+
+    #[test]
+    fn gait_legs_are_in_anti_phase_and_speed_is_readable_from_one_sample() {
+        let cfg = GaitConfig { noise_std_rps: 0.0, ..GaitConfig::default() };
+        let ratio = cfg.knee_to_hip_ratio;
+        let mut gait = GaitOscillator::new(cfg, 0).unwrap();
+        for k in 0..200 {
+            let v = 0.3 + 0.004 * k as f32;
+            let [lh, lk, rh, rk] = gait.step(v, 0.02);
+            assert!((lh + rh).abs() < 1e-4 && (lk + rk).abs() < 1e-4, "left/right opposite: {lh} {rh} {lk} {rk}");
+            // Quadrature knee: hip^2 + (knee/ratio)^2 is the squared amplitude.
+            let amp = (lh * lh + (lk / ratio).powi(2)).sqrt();
+            assert!((amp - gait.hip_velocity_amplitude(v)).abs() < 1e-3 * amp, "{amp}");
+        }
+    }
+
+    #[test]
+    fn proxy_steps_carry_the_gait_and_noise_is_seeded() {
+        let layout = scene(vec![], [8.0, 0.0]);
+        let run = |seed: u64| {
+            let mut body = ProxyBody::new(&NavConfig::default()).unwrap();
+            body.reset(Pose2::default());
+            body.reseed(seed);
+            (0..100).map(|_| body.step(Command { dpsi: 0.0, speed: 1.0 }, &layout, 0.02).joint_vel).collect::<Vec<_>>()
+        };
+        let (a, b, c) = (run(1), run(1), run(2));
+        assert_eq!(a, b, "same seed, same gait");
+        assert_ne!(a, c, "noise follows the seed");
+        // At ~1 m/s the swing is far above the 0.1 rad/s noise.
+        assert!(a[60..].iter().any(|j| j[0].abs() > 2.0), "{:?}", &a[60..65]);
+        let e = GaitOscillator::new(GaitConfig { stride_hz_at_rest: 0.0, ..Default::default() }, 0).unwrap_err();
+        assert!(e.to_string().contains("gait.stride_hz_at_rest"), "{e}");
+    }
+
+    #[test]
+    fn safety_filter_switches_without_rebuilding() {
+        let layout = scene(vec![BoxObstacle::aabb([2.1, 0.0], [0.1, 2.0], 2.0)], [8.0, 0.0]);
+        let mut body = ProxyBody::new(&NavConfig::default()).unwrap();
+        body.reset(Pose2::default());
+        body.set_safety_filter(false).unwrap();
+        assert!(!body.safety_filter());
+        let crashed = (0..250).any(|_| body.step(Command { dpsi: 0.0, speed: 1.5 }, &layout, 0.02).hard_collision);
+        assert!(crashed, "unfiltered: drives into the wall");
+        body.set_safety_filter(true).unwrap();
+        body.reset(Pose2::default());
+        let hit = (0..250).any(|_| body.step(Command { dpsi: 0.0, speed: 1.5 }, &layout, 0.02).contact_brush);
+        assert!(!hit, "filtered again: stops short");
     }
 
     #[test]

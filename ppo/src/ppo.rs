@@ -732,6 +732,28 @@ impl<M: ActorCritic> Ppo<M> {
     }
 }
 
+/// The policy inside a PPO checkpoint as a plain weights file (format
+/// `lpnav-weights-v1`, policy `policy`): what a deployment loads. The
+/// optimiser state is dropped.
+pub fn policy_weights_from_checkpoint(path: &Path, policy: &str) -> Result<TensorFile, PpoError> {
+    use lpnav_model::weights::{META_CONFIG, META_FORMAT, META_OBS_LAYOUT, META_POLICY, META_VERSION, WEIGHTS_FORMAT};
+    let file = TensorFile::read(path)?;
+    let format = file.require_meta(path, META_FORMAT)?;
+    if format != CHECKPOINT_FORMAT {
+        return Err(PpoError::Checkpoint {
+            path: path.into(),
+            reason: format!("format `{format}`, expected `{CHECKPOINT_FORMAT}`"),
+        });
+    }
+    let mut out = TensorFile { tensors: file.tensors.strip_prefix(MODEL_PREFIX), metadata: Default::default() };
+    for key in [META_OBS_LAYOUT, META_CONFIG, META_VERSION] {
+        out.metadata.insert(key.into(), file.require_meta(path, key)?.into());
+    }
+    out.metadata.insert(META_FORMAT.into(), WEIGHTS_FORMAT.into());
+    out.metadata.insert(META_POLICY.into(), policy.into());
+    Ok(out)
+}
+
 const MODEL_PREFIX: &str = "model.";
 const OPTIMIZER_PREFIX: &str = "optimizer.";
 /// Value of the format metadata in PPO checkpoints.

@@ -10,7 +10,7 @@ use crate::layouts::{self, LayoutConfig, ObstaclePool};
 use crate::obs::{self, HEIGHT_SCAN};
 use crate::robot::{RobotConfig, G1};
 use crate::state::RobotState;
-use crate::tof::{MountedGrid, TofCaster};
+use crate::tof::TofCaster;
 use lpnav_mujoco::{Data, Model};
 use lpnav_nav::angles::{body_bearing, distance};
 use lpnav_nav::command::{CommandSource, VelocityCurriculum};
@@ -192,13 +192,7 @@ impl G1Env {
         let g1 = G1::configure(&mut model, &cfg.robot)?;
         let pool = ObstaclePool::find(&model);
         let geometry = RayGeometry::new(&cfg.nav.sensors.grid, &cfg.nav.sensors.mounts);
-        let grids = (0..3)
-            .map(|g| MountedGrid {
-                origin_base: geometry.origins_base[g].map(f64::from),
-                dirs_base: geometry.dirs_base[64 * g..64 * (g + 1)].iter().map(|d| d.map(f64::from)).collect(),
-            })
-            .collect();
-        let caster = TofCaster::new(grids, cfg.nav.sensors.grid.range_m as f64);
+        let caster = TofCaster::from_geometry(&geometry, cfg.nav.sensors.grid.range_m);
         let rewards = RewardManager::new(cfg.nav.reward.clone())?;
         let sums = RewardSums::new(&rewards);
         let data = Data::new(&model);
@@ -460,25 +454,18 @@ impl G1Env {
 
     fn write_common(&self, out: &mut [f32]) -> usize {
         let s = &self.state;
-        let mut k = 0;
-        let mut put = |v: f32| {
-            out[k] = v;
-            k += 1;
+        let inputs = obs::BackboneInputs {
+            ang_vel_body: s.ang_vel_body,
+            projected_gravity: s.projected_gravity,
+            command: self.cmd,
+            joint_pos: &s.joint_pos,
+            q0: &self.g1.q0,
+            joint_vel: &s.joint_vel,
+            last_action: &self.last_action,
+            gait_phase: 2.0 * std::f32::consts::PI * self.time_s / self.cfg.gait_period_s,
+            rays: self.sensor.held(),
         };
-        s.ang_vel_body.iter().for_each(|&v| put(v as f32));
-        s.projected_gravity.iter().for_each(|&v| put(v as f32));
-        put(self.cmd.dpsi);
-        put(self.cmd.speed);
-        for i in 0..29 {
-            put((s.joint_pos[i] - self.g1.q0[i]) as f32);
-        }
-        s.joint_vel.iter().for_each(|&v| put(v as f32));
-        self.last_action.iter().for_each(|&v| put(v));
-        let phase = 2.0 * std::f32::consts::PI * self.time_s / self.cfg.gait_period_s;
-        put(phase.sin());
-        put(phase.cos());
-        self.sensor.held().iter().for_each(|&v| put(v));
-        k
+        obs::write_backbone_actor(&inputs, out)
     }
 
     /// o_ll into `out` (len = `obs::backbone_actor().dim()`).

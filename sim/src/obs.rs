@@ -137,3 +137,51 @@ pub fn all() -> Vec<ObsLayout> {
         planner(PlannerVariant::Odometry),
     ]
 }
+
+/// The proprioceptive and command inputs of o_ll for one step, borrowed
+/// from wherever they come from (the MuJoCo env, the deploy runtime's robot).
+#[derive(Debug, Clone, Copy)]
+pub struct BackboneInputs<'a> {
+    /// Base angular velocity, body frame, rad/s.
+    pub ang_vel_body: [f64; 3],
+    /// Gravity direction in the body frame.
+    pub projected_gravity: [f64; 3],
+    /// The (filtered) command the backbone follows.
+    pub command: lpnav_proto::messages::Command,
+    /// Joint positions, actuator order, rad.
+    pub joint_pos: &'a [f64],
+    /// Nominal pose q0, actuator order, rad.
+    pub q0: &'a [f64],
+    /// Joint velocities, rad/s.
+    pub joint_vel: &'a [f64],
+    /// The previous normalised action.
+    pub last_action: &'a [f32],
+    /// Gait clock phase, rad.
+    pub gait_phase: f32,
+    /// The 12 Hz-held normalised rays, front/left/right.
+    pub rays: &'a [f32],
+}
+
+/// Writes o_ll in [`backbone_actor`] order into `out[..289]` and returns the
+/// number of values written. The env and the deploy runtime both call this,
+/// so training and deployment cannot disagree about the observation.
+pub fn write_backbone_actor(inputs: &BackboneInputs, out: &mut [f32]) -> usize {
+    let mut k = 0;
+    let mut put = |v: f32| {
+        out[k] = v;
+        k += 1;
+    };
+    inputs.ang_vel_body.iter().for_each(|&v| put(v as f32));
+    inputs.projected_gravity.iter().for_each(|&v| put(v as f32));
+    put(inputs.command.dpsi);
+    put(inputs.command.speed);
+    for (q, q0) in inputs.joint_pos.iter().zip(inputs.q0) {
+        put((q - q0) as f32);
+    }
+    inputs.joint_vel.iter().for_each(|&v| put(v as f32));
+    inputs.last_action.iter().for_each(|&v| put(v));
+    put(inputs.gait_phase.sin());
+    put(inputs.gait_phase.cos());
+    inputs.rays.iter().for_each(|&v| put(v));
+    k
+}

@@ -57,6 +57,20 @@ pub fn nominal_angle(joint: &str) -> f64 {
     }
 }
 
+/// Writes joint PD gains into the model's position actuators (actuator
+/// order): force = kp * ctrl - kp * q - kd * qdot. The deploy sim robot calls
+/// this when a command brings new gains (e.g. the damping mode's kp = 0).
+pub fn set_pd_gains(model: &mut Model, kp: &[f64], kd: &[f64]) {
+    for (a, (&kp, &kd)) in kp.iter().zip(kd).enumerate().take(model.nu()) {
+        let gain = &mut model.actuator_gainprm_mut()[10 * a..10 * a + 10];
+        gain[0] = kp;
+        let bias = &mut model.actuator_biasprm_mut()[10 * a..10 * a + 10];
+        bias[0] = 0.0;
+        bias[1] = -kp;
+        bias[2] = -kd;
+    }
+}
+
 /// Everything the env needs to know about the loaded G1, resolved once.
 #[derive(Debug, Clone)]
 pub struct G1 {
@@ -145,16 +159,7 @@ impl G1 {
             g.action_scale.push(cfg.action_scale_factor * effort / kp);
             g.joint_names.push(name);
         }
-        // Position actuator: force = kp * ctrl - kp * q - kd * qdot.
-        for a in 0..nu {
-            let (kp, kd) = (g.kp[a], g.kd[a]);
-            let gain = &mut model.actuator_gainprm_mut()[10 * a..10 * a + 10];
-            gain[0] = kp;
-            let bias = &mut model.actuator_biasprm_mut()[10 * a..10 * a + 10];
-            bias[0] = 0.0;
-            bias[1] = -kp;
-            bias[2] = -kd;
-        }
+        set_pd_gains(model, &g.kp, &g.kd);
         // The menagerie's position actuators clamp ctrl to the joint range;
         // the PD target is q0 + s_a * a and may sit outside it.
         for a in 0..nu {

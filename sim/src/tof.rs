@@ -40,6 +40,18 @@ impl TofCaster {
     /// anything, and is not cast at all (exact, and the common case on the
     /// flat stage and in open space).
     /// `pool_geoms[i]` is the geom of `obstacles[i]`.
+    /// The three groups of `geometry` (the config's mounts) out to `range_m`.
+    pub fn from_geometry(geometry: &lpnav_nav::raygrid::RayGeometry, range_m: f32) -> Self {
+        let zones = geometry.dirs_base.len() / geometry.origins_base.len().max(1);
+        let grids = (0..geometry.origins_base.len())
+            .map(|g| MountedGrid {
+                origin_base: geometry.origins_base[g].map(f64::from),
+                dirs_base: geometry.dirs_base[zones * g..zones * (g + 1)].iter().map(|d| d.map(f64::from)).collect(),
+            })
+            .collect();
+        Self::new(grids, range_m as f64)
+    }
+
     #[allow(clippy::too_many_arguments)]
     pub fn cast(
         &self,

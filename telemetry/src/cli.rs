@@ -93,6 +93,22 @@ pub struct RecordArgs {
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "S", value_parser = seconds)]
     pub duration: Option<Duration>,
+    /// The scene's layout (JSON or TOML LayoutSpec, e.g. the `layout.json`
+    /// that `lpnav deploy --out` writes): its obstacles go in once as a
+    /// Foxglove scene.
+    #[arg(long, value_name = "FILE")]
+    pub layout: Option<PathBuf>,
+}
+
+/// Reads a layout file (JSON or TOML by extension) for the obstacle scene.
+pub fn read_layout(path: &std::path::Path) -> Result<lpnav_proto::layout::LayoutSpec, TelemetryError> {
+    let bad = |reason: String| TelemetryError::Layout { path: path.into(), reason };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("json") => serde_json::from_str(&text).map_err(|e| bad(e.to_string())),
+        Some("toml") => toml::from_str(&text).map_err(|e| bad(e.to_string())),
+        _ => Err(bad("expected a .json or .toml file".into())),
+    }
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -200,6 +216,10 @@ pub fn run_record(bus_args: &BusArgs, args: &RecordArgs) -> Result<(), Telemetry
         compression: args.compression,
         duration: args.duration,
         progress: std::io::stderr().is_terminal(),
+        obstacles: match &args.layout {
+            Some(path) => read_layout(path)?.obstacles,
+            None => Vec::new(),
+        },
         ..Default::default()
     };
     eprintln!("lpnav-telemetry: recording `{}` to {} (Ctrl-C to stop)", args.key, args.out.display());

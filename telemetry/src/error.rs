@@ -16,6 +16,8 @@ pub enum TelemetryError {
     NothingToReplay { path: PathBuf, encoding: &'static str },
     #[error("writing to the terminal: {0}")]
     Output(std::io::Error),
+    #[error("layout {path}: {reason}")]
+    Layout { path: PathBuf, reason: String },
     #[error("invalid option {option}: {reason}")]
     InvalidOption { option: &'static str, reason: String },
 }

@@ -1,0 +1,99 @@
+//! The robot interface the control loop runs behind: read the state, read
+//! the ToF frame, send joint targets with PD gains, advance one tick.
+//!
+//! Two implementations are meant to exist: [`SimRobot`](crate::SimRobot)
+//! (MuJoCo G1, the training world's code, physics at its own rate: sim2sim)
+//! and the real G1 through Zenoh's DDS bridge (see [`crate::unitree`] for
+//! the seam: `rt/lowstate` in, `rt/lowcmd` out).
+
+/// The robot's own estimate of its planar pose and velocity (odometry). The
+/// sim robot reports the physics truth; a real robot its state estimator.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Odometry {
+    /// Base position, odometry frame, m.
+    pub base_pos: [f64; 3],
+    /// Base linear velocity, body frame, m/s.
+    pub lin_vel_body: [f64; 3],
+}
+
+/// One reading of the proprioceptive state (what `rt/lowstate` carries,
+/// plus odometry when the robot has it).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RobotReading {
+    /// Robot clock, s.
+    pub time_s: f64,
+    /// Joint positions, actuator order (the G1's 29 motors), rad.
+    pub joint_pos: Vec<f64>,
+    /// Joint velocities, rad/s.
+    pub joint_vel: Vec<f64>,
+    /// IMU angular velocity, body frame, rad/s.
+    pub ang_vel_body: [f64; 3],
+    /// IMU orientation (w, x, y, z).
+    pub base_quat: [f64; 4],
+    /// Gravity direction in the body frame (0, 0, -1 upright).
+    pub projected_gravity: [f64; 3],
+    /// Yaw of `base_quat`, rad.
+    pub yaw: f64,
+    pub odometry: Option<Odometry>,
+    /// Left/right foot contact (force sensors or the sim's contacts).
+    pub foot_contacts: [bool; 2],
+    /// Body or foot touches an obstacle (the sim knows; a real robot reports false).
+    pub contact_brush: bool,
+    /// A termination-level collision (sim only).
+    pub hard_collision: bool,
+}
+
+/// Joint-space command: PD targets with their gains, actuator order.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct JointCommand {
+    pub q_target: Vec<f64>,
+    pub kp: Vec<f64>,
+    pub kd: Vec<f64>,
+}
+
+/// What went wrong talking to a robot.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    #[error("robot `{robot}`: the joint command has {found} targets/gains, the robot has {expected} joints")]
+    CommandSize { robot: String, expected: usize, found: usize },
+    #[error("robot `{robot}`: non-finite joint command at joint {joint} ({what})")]
+    NonFiniteCommand { robot: String, joint: usize, what: &'static str },
+    #[error("robot `{robot}`: the simulation diverged at t = {time_s:.3} s")]
+    Diverged { robot: String, time_s: f64 },
+    #[error("robot `{robot}`: {reason}")]
+    Setup { robot: String, reason: String },
+}
+
+/// A robot the 50 Hz loop can drive.
+pub trait Robot {
+    /// A short name for messages and telemetry.
+    fn name(&self) -> &str;
+    /// Joint names, actuator order.
+    fn joint_names(&self) -> &[String];
+    /// The latest proprioceptive state.
+    fn read_state(&mut self) -> Result<RobotReading, RobotError>;
+    /// Writes the latest normalised ToF frame (front, left, right; 1 = no
+    /// return) into `out`; true when it is a new 12 Hz reading.
+    fn read_rays(&mut self, out: &mut [f32]) -> Result<bool, RobotError>;
+    /// Sends joint targets and PD gains (applied until the next command).
+    fn send(&mut self, command: &JointCommand) -> Result<(), RobotError>;
+    /// Lets `dt` seconds of robot time pass. The sim robot steps its physics;
+    /// a real robot's own control runs on, so its `advance` returns at once.
+    fn advance(&mut self, dt: f64) -> Result<(), RobotError>;
+}
+
+/// Checks a command's sizes and values against `joints` (shared by every
+/// implementation so that a bad command is refused the same way).
+pub fn check_command(robot: &str, joints: usize, command: &JointCommand) -> Result<(), RobotError> {
+    for len in [command.q_target.len(), command.kp.len(), command.kd.len()] {
+        if len != joints {
+            return Err(RobotError::CommandSize { robot: robot.into(), expected: joints, found: len });
+        }
+    }
+    for (what, values) in [("q_target", &command.q_target), ("kp", &command.kp), ("kd", &command.kd)] {
+        if let Some(joint) = values.iter().position(|v| !v.is_finite()) {
+            return Err(RobotError::NonFiniteCommand { robot: robot.into(), joint, what });
+        }
+    }
+    Ok(())
+}

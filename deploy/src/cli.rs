@@ -37,6 +37,10 @@ pub struct DeployArgs {
     /// Backbone weights: a weights file or a PPO checkpoint (runs/<name>/checkpoints/ckpt-*.safetensors).
     #[arg(long, conflicts_with = "follow")]
     pub weights: Option<PathBuf>,
+    /// A distilled local planner (planner weights file): it then sets the
+    /// heading (NoPP) instead of R1's straight line to the goal.
+    #[arg(long)]
+    pub planner: Option<PathBuf>,
     /// Follow the backbone weights a training run broadcasts (its run name).
     #[arg(long, value_name = "RUN")]
     pub follow: Option<String>,
@@ -161,7 +165,13 @@ pub fn run_deploy(args: &DeployArgs) -> anyhow::Result<()> {
         std::fs::write(out.join("layout.json"), serde_json::to_string_pretty(&layout)?)?;
     }
     let io = RuntimeIo { telemetry: Some(telemetry), goals, weights: weights_sub };
+    let joint_names = robot.joint_names_owned();
     let mut runtime = Runtime::new(cfg.clone(), robot, joints, backbone, version, goal, io)?;
+    if let Some(path) = &args.planner {
+        let planner = crate::planner::PlannerDriver::load(path, &joint_names)?;
+        eprintln!("lpnav deploy: local planner {:?} v{} from {}", planner.variant(), planner.version(), path.display());
+        runtime = runtime.with_planner(planner);
+    }
     let stop = stop_on_signals();
     let steps = args.duration.map(|d| (d * cfg.control_hz).round() as u64);
     let pb = match steps {

@@ -95,6 +95,10 @@ impl SimRobot {
         Ok(robot)
     }
 
+    /// Joint names, actuator order (owned, for building a planner).
+    pub fn joint_names_owned(&self) -> Vec<String> {
+        self.g1.joint_names.clone()
+    }
     /// The robot's joint table (nominal pose, gains, action scale).
     pub fn g1(&self) -> &G1 {
         &self.g1

@@ -167,3 +167,77 @@ fn deploy_toml_matches_the_defaults() {
     let e = toml::from_str::<DeployConfig>(bad).expect("parses").validate().expect_err("invalid").to_string();
     assert!(e.contains("control_hz"), "{e}");
 }
+
+#[test]
+fn followed_weights_are_swapped_live_and_foreign_ones_refused() {
+    let ep = lpnav_bus::free_loopback_endpoint().expect("port");
+    let robot_bus = Bus::open(&BusConfig::loopback("follow", &[&ep], &[])).expect("robot bus");
+    let learner = Bus::open(&BusConfig::loopback("follow", &[], &[&ep])).expect("learner bus");
+    let key = learner.keys().weights("backbone");
+    let weights = robot_bus.subscribe::<lpnav_proto::messages::WeightsUpdate>(&key).expect("subscribe");
+    let publisher = learner.publisher::<lpnav_proto::messages::WeightsUpdate>(&key).expect("publisher");
+    assert!(publisher.wait_for_subscribers(Duration::from_secs(10)).expect("matching"));
+    let cfg = DeployConfig { tilt_limit_deg: 180.0, min_base_height_m: -1.0, ..DeployConfig::default() };
+    let goal = GoalSource::Fixed { goal_body: [3.0, 0.0], speed: 0.5 };
+    let mut rt = runtime(cfg, goal, RuntimeIo { weights: Some(weights), ..Default::default() });
+    let step_until = |rt: &mut Runtime<SimRobot>, what: &str, done: &dyn Fn(&Runtime<SimRobot>) -> bool| {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !done(rt) {
+            assert!(Instant::now() < deadline, "{what}");
+            rt.step().expect("step");
+            rt_advance(rt);
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    };
+    publisher.send(&backbone(runtime_layout()).to_weights_update("backbone", 5).expect("update")).expect("send");
+    step_until(&mut rt, "version 5 applied", &|rt| rt.backbone_version() == 5);
+    publisher.send(&backbone(foreign_layout()).to_weights_update("backbone", 6).expect("update")).expect("send");
+    step_until(&mut rt, "foreign update refused", &|rt| rt.counters().weights_refused == 1);
+    assert_eq!(rt.backbone_version(), 5, "kept the weights it had");
+    let reason = rt.counters().last_refusal.clone().unwrap_or_default();
+    assert!(reason.contains("observation layout mismatch"), "{reason}");
+    let t = rt.step().expect("still running");
+    assert_eq!(t.backbone_version, 5);
+    drop(rt);
+    let _ = learner.close();
+    let _ = robot_bus.close();
+}
+
+#[test]
+fn the_planner_overwrites_the_heading_only_and_a_foreign_planner_is_refused() {
+    use lpnav_deploy::planner::{obs_variant, PlannerDriver};
+    use lpnav_model::{PlannerConfig, PlannerGru, PlannerVariant};
+    let joint_names = {
+        let rt = runtime(DeployConfig::default(), GoalSource::Fixed { goal_body: [3.0, 0.0], speed: 0.5 }, RuntimeIo::default());
+        rt.robot().joint_names_owned()
+    };
+    for variant in [PlannerVariant::DeadReckoning, PlannerVariant::Odometry] {
+        tch::manual_seed(3);
+        let cfg = PlannerConfig { obs_layout: obs_variant(variant).fingerprint(), ..PlannerConfig::new(variant) };
+        let dpsi_max = cfg.dpsi_max as f32;
+        let planner = PlannerGru::new(cfg.clone(), tch::Device::Cpu).expect("planner");
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("planner.safetensors");
+        planner.save_safetensors(&path, "planner", 2).expect("write");
+        let driver = PlannerDriver::load(&path, &joint_names).expect("loads");
+        assert_eq!(driver.version(), 2);
+        let deploy = DeployConfig { tilt_limit_deg: 180.0, min_base_height_m: -1.0, ..DeployConfig::default() };
+        let mut rt = runtime(deploy, GoalSource::Fixed { goal_body: [4.0, 2.0], speed: 0.7 }, RuntimeIo::default()).with_planner(driver);
+        for _ in 0..25 {
+            let t = rt.step().expect("step");
+            rt_advance(&mut rt);
+            assert_eq!(t.cmd_planner.speed, t.cmd_goal.speed, "the planner leaves the speed alone");
+            assert!(t.cmd_planner.dpsi.abs() <= dpsi_max + 1e-4, "{:?}", t.cmd_planner);
+            assert_eq!(t.planner_version, 2);
+            assert!(t.cmd_filtered.speed <= t.cmd_planner.speed + 1e-6, "the filter runs after the planner");
+        }
+
+        // Trained on another observation: refused by name.
+        let foreign = PlannerConfig { obs_layout: cfg.obs_layout.replace("rays_left=64", "rays_left=32"), ..cfg };
+        let p = PlannerGru::new(foreign, tch::Device::Cpu).expect("planner");
+        let bad = dir.path().join("foreign.safetensors");
+        p.save_safetensors(&bad, "planner", 1).expect("write");
+        let e = PlannerDriver::load(&bad, &joint_names).err().expect("refused").to_string();
+        assert!(e.contains("observation layout mismatch") && e.contains("rays_left=32"), "{e}");
+    }
+}

@@ -250,6 +250,37 @@ impl G1Env {
         self.layout_seed = self.cfg.seed.wrapping_add(self.index as u64).wrapping_add(stride.wrapping_mul(self.episode));
         self.episode += 1;
         let (layout, route_length) = layouts::generate_reachable(&self.cfg.layouts, self.cfg.family, self.layout_seed, &self.cfg.teacher);
+        self.start_episode(layout, route_length)
+    }
+
+    /// Starts an episode on a given layout (the evaluator's scenes) and
+    /// takes the first ToF reading, so the planner sees the scene at t = 0.
+    pub fn reset_onto(&mut self, layout: &LayoutSpec, route_length: Option<f32>) -> Result<(), EnvError> {
+        self.episode += 1;
+        self.layout_seed = layout.seed;
+        self.start_episode(layout.clone(), route_length)?;
+        let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
+        let (boxes, geoms) = (&self.layout.obstacles, &self.pool.geoms);
+        self.sensor.observe(0.0, &mut self.rng, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
+        self.update_command(None);
+        Ok(())
+    }
+
+    /// Switches the command-side safety filter (the evaluation's "no safety
+    /// filter" ablation) without rebuilding the env.
+    pub fn set_safety_filter(&mut self, enabled: bool) -> Result<(), EnvError> {
+        let cfg = lpnav_nav::safety::SafetyFilterConfig { enabled, ..self.cfg.nav.safety.clone() };
+        self.filter = SafetyFilter::new(cfg.clone(), &self.cfg.nav.sensors.grid)?;
+        self.cfg.nav.safety = cfg;
+        Ok(())
+    }
+
+    /// Actuator indices of the DR planner's joints (`obs::DR_JOINTS` order).
+    pub fn dr_joint_indices(&self) -> Vec<usize> {
+        obs::DR_JOINTS.iter().filter_map(|name| self.g1.joint_names.iter().position(|j| j == name)).collect()
+    }
+
+    fn start_episode(&mut self, layout: LayoutSpec, route_length: Option<f32>) -> Result<(), EnvError> {
         self.layout = layout;
         self.route_length = route_length;
         let sp = self.layout.spawn;

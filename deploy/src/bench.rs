@@ -30,7 +30,9 @@ fn now_ns() -> u64 {
 /// Runs both measurements; `steps` control steps and `messages` telemetry
 /// messages at `rate_hz`.
 pub fn run_bench(steps: usize, messages: usize, rate_hz: f64) -> anyhow::Result<Vec<BenchRow>> {
-    let cfg = DeployConfig::default();
+    // Untrained weights fall within seconds and the damping mode skips the
+    // backbone: keep the fall checks out so every step runs the full stack.
+    let cfg = DeployConfig { tilt_limit_deg: 180.0, min_base_height_m: -1.0, ..DeployConfig::default() };
     let model = lpnav_sim::scene::load_training_model(16, &lpnav_sim::scene::default_cache_dir())?;
     let layout = lpnav_sim::layouts::generate(&Default::default(), LayoutFamily::OpenWall, 1);
     let robot = SimRobot::new(&model, &cfg.robot, &cfg.nav.sensors, &layout, cfg.sim.clone())?;

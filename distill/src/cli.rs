@@ -99,9 +99,10 @@ pub struct DistillArgs {
     /// Continue from the newest checkpoint in --run-dir.
     #[arg(long)]
     pub resume: bool,
-    /// Observation-layout fingerprint to stamp on the weights (the actors' planner layout).
-    #[arg(long, value_name = "FINGERPRINT", default_value = "")]
-    pub obs_layout: String,
+    /// Observation-layout fingerprint to stamp on the weights (default: the
+    /// shared planner layout of the variant, `lpnav_nav::planner_obs`).
+    #[arg(long, value_name = "FINGERPRINT")]
+    pub obs_layout: Option<String>,
     #[command(flatten)]
     pub bus: BusArgs,
 }
@@ -118,12 +119,22 @@ impl DistillArgs {
             variant: self.variant,
             run_dir: self.run_dir.clone(),
             max_steps: self.steps,
-            obs_layout: self.obs_layout.clone(),
+            obs_layout: self.obs_layout.clone().unwrap_or_else(|| default_obs_layout(self.variant)),
             resume: self.resume,
             progress: std::io::stderr().is_terminal(),
             distill,
             ..Default::default()
         })
+    }
+}
+
+/// The planner layout actors, the evaluator and the deploy runtime build
+/// for `variant`: what its weights must be stamped with to be accepted.
+pub fn default_obs_layout(variant: lpnav_model::PlannerVariant) -> String {
+    use lpnav_nav::planner_obs::ObsVariant;
+    match variant {
+        lpnav_model::PlannerVariant::DeadReckoning => ObsVariant::DeadReckoning.fingerprint(),
+        lpnav_model::PlannerVariant::Odometry => ObsVariant::Odometry.fingerprint(),
     }
 }
 
@@ -198,4 +209,47 @@ fn print_summary(args: &DistillArgs, r: &DistillerReport) {
         println!("  checkpoint      {}", p.display());
     }
     println!("  scalars         {}", r.scalars.display());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        distill: DistillArgs,
+    }
+
+    #[test]
+    fn arguments_resolve_to_a_process_config() {
+        let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/distill.toml");
+        let cli = Cli::try_parse_from([
+            "lpnav",
+            "--config",
+            config.to_str().unwrap(),
+            "--variant",
+            "odom",
+            "--steps",
+            "300",
+            "--connect",
+            "tcp/127.0.0.1:7448",
+            "--no-listen",
+        ])
+        .unwrap();
+        let cfg = cli.distill.process_config().unwrap();
+        assert_eq!(cfg.variant, PlannerVariant::Odometry);
+        assert_eq!(cfg.max_steps, 300);
+        assert_eq!(cfg.distill, DistillConfig::default());
+        let bus = cli.distill.bus.to_config("r", "distiller-odom");
+        assert_eq!(bus.connect, Some(vec!["tcp/127.0.0.1:7448".to_string()]));
+        assert_eq!(bus.listen, Some(vec![]));
+
+        let err = Cli::try_parse_from(["lpnav", "--variant", "gps"]).err().unwrap().to_string();
+        assert!(err.contains("not a planner variant"), "{err}");
+        let missing = Cli::try_parse_from(["lpnav", "--config", "/nonexistent/distill.toml"]).unwrap();
+        let err = missing.distill.process_config().unwrap_err().to_string();
+        assert!(err.contains("/nonexistent/distill.toml"), "{err}");
+    }
 }

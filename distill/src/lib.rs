@@ -3,13 +3,14 @@
 //! (truncated BPTT over fixed windows with burn-in) and broadcasts versioned
 //! planner weights like the PPO learner does.
 //!
-//! - [`config`]: [`DistillConfig`] (`configs/distill.toml`);
-//! - [`replay`]: [`SequenceReplay`], per-(sender, env) demo streams sampled
-//!   as windows;
-//! - [`loss`]: [`masked_bc_loss`];
-//! - [`distiller`]: [`Distiller`], one optimiser step per call, checkpoints;
-//! - [`process`]: [`run_distiller`], the distiller process on the bus;
-//! - [`cli`]: `lpnav distill`'s arguments and entry point.
+//! - [`config`] holds [`DistillConfig`] (`configs/distill.toml`);
+//! - [`replay`] holds [`SequenceReplay`], per-(sender, env) demo streams
+//!   sampled as windows;
+//! - [`loss`] holds [`masked_bc_loss`];
+//! - [`distiller`] holds [`Distiller`]: one optimiser step per call,
+//!   checkpoints, weight export;
+//! - [`process`] holds [`run_distiller`], the distiller process on the bus;
+//! - [`cli`] holds `lpnav distill`'s arguments and entry point.
 //!
 //! ```
 //! use lpnav_distill::{replay::synthetic_chunk, DistillConfig, Distiller};

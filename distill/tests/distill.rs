@@ -171,7 +171,7 @@ fn every_stored_step_gets_loss_equally_often_and_capacity_drops_oldest() {
     assert_eq!(stream.obs[39 * d + 2], 49.0);
 
     let (burn_in, window, windows) = (3usize, 5usize, 256usize);
-    let mut coverage = vec![0u32; 50];
+    let mut coverage = [0u32; 50];
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     for _ in 0..100 {
         let b = replay.sample(windows, burn_in, window, &mut rng);
@@ -602,6 +602,8 @@ fn process_trains_broadcasts_and_survives_bad_input() {
     assert!(fetched.message.version >= *versions.last().unwrap());
     assert_eq!(fetched.message.policy, "planner-dr");
 
+    // Everything sent has long been queued; let the loop drain it before stopping.
+    std::thread::sleep(Duration::from_millis(300));
     stop.store(true, Ordering::SeqCst);
     let (report, hub) = process.join().expect("distiller thread");
     let report = report.expect("distiller ran");

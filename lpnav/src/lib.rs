@@ -69,6 +69,8 @@ enum Command {
     /// The deploy runtime on the simulated G1: 50 Hz loop, safety filter,
     /// damping mode, stale-command stop, telemetry (sim2sim).
     Deploy(lpnav_deploy::cli::DeployArgs),
+    /// The BC distiller process: demo chunks in, planner weights out.
+    Distill(lpnav_distill::cli::DistillArgs),
     /// Stream a body-frame goal to a deployed robot (it stops when the stream ends).
     Goal(lpnav_deploy::cli::GoalArgs),
     /// Plan a layout with the A-star teacher and draw it to a PNG.
@@ -122,6 +124,7 @@ pub fn run_cli() -> Result<()> {
         }
         Command::Deploy(args) => lpnav_deploy::cli::run_deploy(&args),
         Command::Goal(args) => lpnav_deploy::cli::run_goal(&args),
+        Command::Distill(args) => lpnav_distill::cli::run(&args),
         Command::Telemetry { bus, args } => Ok(lpnav_telemetry::cli::run_watch(&bus, &args)?),
         Command::Record { bus, args } => Ok(lpnav_telemetry::cli::run_record(&bus, &args)?),
         Command::Replay { bus, args } => Ok(lpnav_telemetry::cli::run_replay(&bus, &args)?),

@@ -3,7 +3,7 @@
 //! broadcasts versioned planner weights, like the PPO learner does for the
 //! backbone.
 //!
-//! - Input: `DemoChunk`s on `keys.demo_all()`. Undecodable messages are
+//! - Input: `DemoChunk`s on `keys.demo_all(policy)` (`lpnav/<run>/demo/planner-dr/*`). Undecodable messages are
 //!   counted by the bus subscriber; decodable chunks that do not fit the
 //!   planner (dimension, label width, variant, NaN) are refused, counted per
 //!   reason and logged with the sender; neither stops the process. A
@@ -288,7 +288,7 @@ pub fn run_distiller(cfg: &DistillerProcessConfig, bus: &Bus, stop: &AtomicBool)
     let mut csv = ScalarCsv::open(&dir.scalars(), cfg.resume)?;
 
     let keys = bus.keys().clone();
-    let demos = bus.subscribe_bounded::<DemoChunk>(&keys.demo_all(), cfg.queue_capacity.max(1))?;
+    let demos = bus.subscribe_bounded::<DemoChunk>(&keys.demo_all(crate::replay::policy_name(cfg.variant)), cfg.queue_capacity.max(1))?;
     let weights = bus.latest_publisher::<WeightsUpdate>(&keys.weights(distiller.policy()))?;
     let broadcast = |distiller: &Distiller, report: &mut DistillerReport| -> Result<(), DistillError> {
         weights.send(&distiller.weights_update()?)?;

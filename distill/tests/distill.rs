@@ -554,9 +554,9 @@ fn process_trains_broadcasts_and_survives_bad_input() {
     };
 
     let weights_sub = actor.subscribe::<WeightsUpdate>(&keys.weights("planner-dr")).unwrap();
-    let demos = actor.publisher::<DemoChunk>(&keys.demo("actor-0")).unwrap();
-    let bad_sender = actor.publisher_as::<DemoChunk>(&keys.demo("actor-9"), "actor-9").unwrap();
-    let junk = actor.raw_publisher(&keys.demo("junk")).unwrap();
+    let demos = actor.publisher::<DemoChunk>(&keys.demo("planner-dr", "actor-0")).unwrap();
+    let bad_sender = actor.publisher_as::<DemoChunk>(&keys.demo("planner-dr", "actor-9"), "actor-9").unwrap();
+    let junk = actor.raw_publisher(&keys.demo("planner-dr", "junk")).unwrap();
     assert!(demos.wait_for_subscribers(Duration::from_secs(10)).unwrap(), "the distiller never subscribed");
     assert!(junk.wait_for_subscribers(Duration::from_secs(10)).unwrap());
     let d = obs_dim(DR);

@@ -54,11 +54,15 @@ impl Keys {
     pub fn traj_all(&self) -> String {
         self.key("traj", "*")
     }
-    pub fn demo(&self, actor: &str) -> String {
-        self.key("demo", actor)
+    /// `lpnav/<run>/demo/<policy>/<actor>`: demo chunks for one planner
+    /// variant (`planner-dr`, `planner-odom`), so each distiller receives
+    /// only the observation layout it trains on.
+    pub fn demo(&self, policy: &str, actor: &str) -> String {
+        self.key("demo", &format!("{policy}/{actor}"))
     }
-    pub fn demo_all(&self) -> String {
-        self.key("demo", "*")
+    /// Every actor's demo chunks for `policy`.
+    pub fn demo_all(&self, policy: &str) -> String {
+        self.key("demo", &format!("{policy}/*"))
     }
     pub fn weights(&self, policy: &str) -> String {
         self.key("weights", policy)

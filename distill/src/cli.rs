@@ -87,7 +87,7 @@ pub struct DistillArgs {
     /// Planner variant: `dr` (dead reckoning, predicts v_x) or `odom` (odometry).
     #[arg(long, value_parser = parse_variant, default_value = "dr")]
     pub variant: PlannerVariant,
-    /// Run id: demo chunks are read from lpnav/RUN/demo/*, weights go to lpnav/RUN/weights/planner-*.
+    /// Run id: demo chunks are read from lpnav/RUN/demo/planner-VARIANT/*, weights go to lpnav/RUN/weights/planner-*.
     #[arg(long, value_name = "RUN", default_value = "default")]
     pub run: String,
     /// Stop when the version reaches this many optimiser steps (0: until Ctrl-C).

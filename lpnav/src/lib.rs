@@ -69,6 +69,12 @@ enum Command {
     /// The deploy runtime on the simulated G1: 50 Hz loop, safety filter,
     /// damping mode, stale-command stop, telemetry (sim2sim).
     Deploy(lpnav_deploy::cli::DeployArgs),
+    /// The paper's evaluation in one command: demos under the teachers,
+    /// distillation of both planners, every condition, Tables II and III.
+    Eval(lpnav_eval::cli::EvalArgs),
+    /// A demo-collecting actor: teacher rollouts published as demo chunks
+    /// for `lpnav distill` (DAgger with --dagger P).
+    Collect(lpnav_eval::collector::CollectArgs),
     /// The BC distiller process: demo chunks in, planner weights out.
     Distill(lpnav_distill::cli::DistillArgs),
     /// Stream a body-frame goal to a deployed robot (it stops when the stream ends).
@@ -125,6 +131,8 @@ pub fn run_cli() -> Result<()> {
         Command::Deploy(args) => lpnav_deploy::cli::run_deploy(&args),
         Command::Goal(args) => lpnav_deploy::cli::run_goal(&args),
         Command::Distill(args) => lpnav_distill::cli::run(&args),
+        Command::Eval(args) => lpnav_eval::cli::run(&args),
+        Command::Collect(args) => lpnav_eval::collector::run_collect(&args).map(|_| ()),
         Command::Telemetry { bus, args } => Ok(lpnav_telemetry::cli::run_watch(&bus, &args)?),
         Command::Record { bus, args } => Ok(lpnav_telemetry::cli::run_record(&bus, &args)?),
         Command::Replay { bus, args } => Ok(lpnav_telemetry::cli::run_replay(&bus, &args)?),

@@ -736,7 +736,7 @@ impl<M: ActorCritic> Ppo<M> {
 /// `lpnav-weights-v1`, policy `policy`): what a deployment loads. The
 /// optimiser state is dropped.
 pub fn policy_weights_from_checkpoint(path: &Path, policy: &str) -> Result<TensorFile, PpoError> {
-    use lpnav_model::weights::{META_CONFIG, META_FORMAT, META_OBS_LAYOUT, META_POLICY, META_VERSION, WEIGHTS_FORMAT};
+    use lpnav_model::weights::{META_CONFIG, META_FORMAT, META_OBS_LAYOUT, META_POLICY, WEIGHTS_FORMAT};
     let file = TensorFile::read(path)?;
     let format = file.require_meta(path, META_FORMAT)?;
     if format != CHECKPOINT_FORMAT {
@@ -746,9 +746,11 @@ pub fn policy_weights_from_checkpoint(path: &Path, policy: &str) -> Result<Tenso
         });
     }
     let mut out = TensorFile { tensors: file.tensors.strip_prefix(MODEL_PREFIX), metadata: Default::default() };
-    for key in [META_OBS_LAYOUT, META_CONFIG, META_VERSION] {
+    for key in [META_OBS_LAYOUT, META_CONFIG] {
         out.metadata.insert(key.into(), file.require_meta(path, key)?.into());
     }
+    // The checkpoint's version (the learner's) becomes the weights' version.
+    out.metadata.insert(lpnav_model::weights::META_VERSION.into(), file.require_meta(path, META_VERSION)?.into());
     out.metadata.insert(META_FORMAT.into(), WEIGHTS_FORMAT.into());
     out.metadata.insert(META_POLICY.into(), policy.into());
     Ok(out)

@@ -62,13 +62,18 @@ impl Calibration {
             return Err(ReportError::MissingCalibration { task, seed });
         }
         let successes = t1.iter().filter(|r| r.success()).count();
-        if successes == 0 {
-            return Err(ReportError::NoCalibrationSuccess { task, seed, episodes: t1.len() });
-        }
-        let budget_m = on_time_budget(t1, quantile).map_err(ReportError::metrics(format!(
-            "on-time budget of T1 Teacher (PP) on task {} seed {seed}",
-            task.display()
-        )))?;
+        // No T1 success (a body that cannot walk the route, e.g. a G1 under
+        // an undertrained backbone): there is no budget to be on time
+        // within, so the budget is 0 m and every T-rel on-time is 0. The
+        // calibration table says so rather than the report failing.
+        let budget_m = if successes == 0 {
+            0.0
+        } else {
+            on_time_budget(t1, quantile).map_err(ReportError::metrics(format!(
+                "on-time budget of T1 Teacher (PP) on task {} seed {seed}",
+                task.display()
+            )))?
+        };
         let n = t1.len() as f64;
         let mean = |f: fn(&EpisodeResult) -> f32| (t1.iter().map(|r| f64::from(f(r))).sum::<f64>() / n) as f32;
         let v = mean(|r| r.commanded_speed_mps);
@@ -153,10 +158,12 @@ mod tests {
         let text = err.to_string();
         assert!(text.contains("Indoor") && text.contains("seed 2"), "{text}");
 
+        // A T1 that never succeeded gives a zero budget (nothing is on time)
+        // and the table reports its 0% success, instead of no report at all.
         let recs = vec![record(Task::OpenWall, Condition::T1, 1, 0, result(20.0, false))];
-        let err = calibrate(&recs, 0.98).unwrap_err();
-        assert!(matches!(err, ReportError::NoCalibrationSuccess { seed: 1, episodes: 1, .. }), "{err:?}");
-        assert!(err.to_string().contains("Open wall") && err.to_string().contains("seed 1"));
+        let cal = calibrate(&recs, 0.98).expect("calibrates");
+        let c = &cal[&(Task::OpenWall, 1)];
+        assert_eq!((c.budget_m, c.t1_successes, c.t1_episodes), (0.0, 0, 1));
 
         assert!(matches!(calibrate(&recs, 1.5), Err(ReportError::BadQuantile(_))));
     }

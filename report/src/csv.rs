@@ -105,9 +105,8 @@ pub fn episodes_csv(
     out.push_str(&EPISODE_CSV_COLUMNS.join(","));
     out.push('\n');
     for r in records {
-        let cal = calibration
-            .get(&(r.task, r.seed))
-            .ok_or(ReportError::MissingCalibration { task: r.task, seed: r.seed })?;
+        let cal =
+            calibration.get(&(r.task, r.seed)).ok_or(ReportError::MissingCalibration { task: r.task, seed: r.seed })?;
         let fields = row_fields(r, cal.budget_m);
         let line: Vec<Cow<str>> = fields.iter().map(|f| csv_field(f)).collect();
         let _ = writeln!(out, "{}", line.join(","));

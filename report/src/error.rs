@@ -1,6 +1,13 @@
 //! What can go wrong turning records into reports. Every variant names what
 //! failed and where (file and line, task and seed, condition), so a failed
 //! eval run says which stream to rerun instead of just "empty input".
+//!
+//! ```
+//! use lpnav_report::{ReportError, Task};
+//!
+//! let err = ReportError::MissingCalibration { task: Task::Indoor, seed: 2 };
+//! assert!(err.to_string().contains("task Indoor seed 2"));
+//! ```
 use std::path::PathBuf;
 
 use lpnav_nav::error::MetricsError;
@@ -16,9 +23,6 @@ pub enum ReportError {
     /// The on-time budget of a task and seed needs T1 episodes.
     #[error("no T1 Teacher (PP) calibration episodes for task {task} seed {seed}: the on-time budget cannot be set", task = task.display())]
     MissingCalibration { task: Task, seed: u64 },
-    /// T1 ran but never succeeded, so there is no d_eff to take a quantile of.
-    #[error("none of the {episodes} T1 Teacher (PP) calibration episodes for task {task} seed {seed} succeeded: the on-time budget cannot be set", task = task.display())]
-    NoCalibrationSuccess { task: Task, seed: u64, episodes: usize },
     /// The same (task, condition, seed, episode) appears twice, e.g. a JSONL
     /// file concatenated with itself; counting both would bias every share.
     #[error("episode {episode} of {condition} on task {task} seed {seed} appears more than once", task = task.display())]

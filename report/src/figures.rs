@@ -16,7 +16,9 @@
 //! ```
 use std::collections::{BTreeMap, BTreeSet};
 
-use lpnav_plot::{font, BarChart, BarSeries, Canvas, HAlign, Painter, PixelRect, PlotError, Rgba, TextStyle, VAlign, View};
+use lpnav_plot::{
+    font, BarChart, BarSeries, Canvas, HAlign, Painter, PixelRect, PlotError, Rgba, TextStyle, VAlign, View,
+};
 use lpnav_proto::layout::LayoutSpec;
 
 use crate::calibration::Calibration;
@@ -148,13 +150,13 @@ fn legend_rows(canvas: &mut Canvas, items: &[(Swatch, String)], y: f32, max_widt
             let (swatch, name) = &items[i];
             let mid = [x + swatch_w / 2.0, cy];
             match *swatch {
-                Swatch::Line(c, false) => canvas.line([x, cy], [x + swatch_w, cy], 3.0 * s.min(1.5), c),
-                Swatch::Line(c, true) => {
-                    dashed_polyline(canvas, &[[x, cy], [x + swatch_w, cy]], 3.0 * s.min(1.5), 6.0, 4.0, c)
-                }
+                Swatch::Line(c, false) => canvas.line([x, cy], [x + swatch_w, cy], 3.0, c),
+                Swatch::Line(c, true) => dashed_polyline(canvas, &[[x, cy], [x + swatch_w, cy]], 3.0, 6.0, 4.0, c),
                 Swatch::Dot(c) => canvas.fill_circle(mid, 4.0 * s, c),
                 Swatch::Ring(c) => canvas.stroke_circle(mid, 5.0 * s, 2.0 * s, c),
-                Swatch::Block(c) => canvas.fill_rect(PixelRect::new(x + 4.0 * s, cy - 5.0 * s, swatch_w - 8.0 * s, 10.0 * s), c),
+                Swatch::Block(c) => {
+                    canvas.fill_rect(PixelRect::new(x + 4.0 * s, cy - 5.0 * s, swatch_w - 8.0 * s, 10.0 * s), c)
+                }
             }
             canvas.draw_text([x + swatch_w + 5.0 * s, cy], name, &style);
             x += widths[i] + gap;
@@ -265,17 +267,21 @@ pub fn trajectory_figure(
     let (seed, episodes) = pick_trajectory_episodes(records, task, opts.trajectory_seed, opts.trajectory_episodes)?;
     let budget = calibration.get(&(task, seed)).map(|c| c.budget_m);
     let width = opts.width.max(300) as f32;
-    let scale: u32 = if width >= 900.0 { 2 } else { 1 };
+    let n = episodes.len() as f32;
+    // Status lines need about 28 characters; below that width per panel the
+    // larger font would truncate them.
+    let scale: u32 = if (width - 20.0 * (n + 1.0)) / n >= 360.0 { 2 } else { 1 };
     let s = scale as f32;
     let margin = 10.0 * s;
     let title_h = (font::GLYPH_ROWS * (scale + 1)) as f32 + 12.0 * s;
     let sub_h = (font::LINE_HEIGHT * scale) as f32 + 6.0 * s;
     let status_line = (font::LINE_HEIGHT * scale) as f32 + 2.0 * s;
-    let n = episodes.len() as f32;
     let panel_w = ((width - margin * (n + 1.0)) / n).floor();
     let worlds: Vec<[f32; 4]> = episodes
         .iter()
-        .map(|(_, recs)| panel_world(&recs[0].1.layout, &recs.iter().map(|(_, r)| r.path.as_slice()).collect::<Vec<_>>()))
+        .map(|(_, recs)| {
+            panel_world(&recs[0].1.layout, &recs.iter().map(|(_, r)| r.path.as_slice()).collect::<Vec<_>>())
+        })
         .collect();
     // One map height for all panels (the tallest content), within limits
     // that keep a flat layout from becoming a strip.
@@ -381,7 +387,11 @@ fn seeds_text(s: &Summaries, task: Task) -> String {
     if seeds.len() > 5 {
         format!("{} seeds", seeds.len())
     } else {
-        format!("seed{} {}", if seeds.len() == 1 { "" } else { "s" }, seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(","))
+        format!(
+            "seed{} {}",
+            if seeds.len() == 1 { "" } else { "s" },
+            seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(",")
+        )
     }
 }
 
@@ -460,11 +470,19 @@ pub fn ablation_figure(s: &Summaries, opts: &FigureOptions) -> Result<Option<Can
     let task = TABLE3_TASK;
     let w = opts.width.max(300);
     let mut panels = Vec::new();
-    let colors = [Rgba::rgb(30, 150, 70), Rgba::rgb(235, 130, 20), Rgba::rgb(205, 45, 40), Rgba::rgb(35, 35, 35), Rgba::rgb(130, 90, 185)];
+    let colors = [
+        Rgba::rgb(30, 150, 70),
+        Rgba::rgb(235, 130, 20),
+        Rgba::rgb(205, 45, 40),
+        Rgba::rgb(35, 35, 35),
+        Rgba::rgb(130, 90, 185),
+    ];
     let names = ["T-rel. on-time", "T-rel. late", "Any brush", "Hard coll.", "PP-NoPP gap"];
     for mode in [PlannerMode::Dr, PlannerMode::Odom] {
-        let variants: Vec<Variant> =
-            Variant::ALL.into_iter().filter(|&v| s.aggregate(task, Condition::Planner { mode, variant: v }).is_some()).collect();
+        let variants: Vec<Variant> = Variant::ALL
+            .into_iter()
+            .filter(|&v| s.aggregate(task, Condition::Planner { mode, variant: v }).is_some())
+            .collect();
         if variants.is_empty() {
             continue;
         }
@@ -475,7 +493,8 @@ pub fn ablation_figure(s: &Summaries, opts: &FigureOptions) -> Result<Option<Can
             let Some(agg) = s.aggregate(task, condition) else { continue };
             let a = &agg.aggregate;
             let gap = s.gap(task, condition).and_then(|g| g.gap);
-            let cols = [Some(a.on_time_share), a.late_share, Some(a.any_brush_share), Some(a.hard_collision_share), gap];
+            let cols =
+                [Some(a.on_time_share), a.late_share, Some(a.any_brush_share), Some(a.hard_collision_share), gap];
             for (k, m) in cols.iter().enumerate() {
                 // A missing metric (no completions, no reference) leaves a gap.
                 // Whole percent: 25 bars share the width, so one-decimal
@@ -484,17 +503,18 @@ pub fn ablation_figure(s: &Summaries, opts: &FigureOptions) -> Result<Option<Can
                 errors[k].push(m.map_or(0.0, |m| f64::from(m.std) * 100.0));
             }
         }
-        let lowest = values.iter().zip(&errors).flat_map(|(v, e)| v.iter().zip(e).map(|(v, e)| v - e)).filter(|v| v.is_finite()).fold(0.0f64, f64::min);
-        let mut chart = BarChart::new(format!(
-            "{} ablation, {} planner ({})",
-            task.display(),
-            mode.display(),
-            seeds_text(s, task)
-        ))
-        .y_label("% (mean +- std, labels rounded)")
-        .categories(variants.iter().map(|&v| variant_short(v)))
-        .y_range((lowest / 10.0).floor() * 10.0, 110.0)
-        .value_labels(true);
+        let lowest = values
+            .iter()
+            .zip(&errors)
+            .flat_map(|(v, e)| v.iter().zip(e).map(|(v, e)| v - e))
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, f64::min);
+        let mut chart =
+            BarChart::new(format!("{} ablation, {} planner ({})", task.display(), mode.display(), seeds_text(s, task)))
+                .y_label("% (mean +- std, labels rounded)")
+                .categories(variants.iter().map(|&v| variant_short(v)))
+                .y_range((lowest / 10.0).floor() * 10.0, 110.0)
+                .value_labels(true);
         for (k, name) in names.iter().enumerate() {
             chart = chart.with_series(BarSeries {
                 name: (*name).into(),

@@ -32,8 +32,11 @@ pub fn read_records_jsonl(path: impl AsRef<Path>) -> Result<Vec<EpisodeRecord>, 
         if line.trim().is_empty() {
             continue;
         }
-        let record = serde_json::from_str(&line)
-            .map_err(|source| ReportError::Jsonl { path: path.to_path_buf(), line: i + 1, source })?;
+        let record = serde_json::from_str(&line).map_err(|source| ReportError::Jsonl {
+            path: path.to_path_buf(),
+            line: i + 1,
+            source,
+        })?;
         records.push(record);
     }
     Ok(records)
@@ -41,8 +44,11 @@ pub fn read_records_jsonl(path: impl AsRef<Path>) -> Result<Vec<EpisodeRecord>, 
 
 /// Appends `record` to an open JSONL stream as one line.
 pub fn write_record_line(out: &mut impl Write, record: &EpisodeRecord, path: &Path) -> Result<(), ReportError> {
-    serde_json::to_writer(&mut *out, record)
-        .map_err(|source| ReportError::Serialize { what: "an episode record", path: path.to_path_buf(), source })?;
+    serde_json::to_writer(&mut *out, record).map_err(|source| ReportError::Serialize {
+        what: "an episode record",
+        path: path.to_path_buf(),
+        source,
+    })?;
     out.write_all(b"\n").map_err(ReportError::io("write", path))
 }
 

@@ -74,7 +74,11 @@ fn write_text(path: PathBuf, text: &str, files: &mut Vec<PathBuf>) -> Result<(),
     Ok(())
 }
 
-fn write_png(path: PathBuf, canvas: Result<Option<lpnav_plot::Canvas>, lpnav_plot::PlotError>, files: &mut Vec<PathBuf>) -> Result<(), ReportError> {
+fn write_png(
+    path: PathBuf,
+    canvas: Result<Option<lpnav_plot::Canvas>, lpnav_plot::PlotError>,
+    files: &mut Vec<PathBuf>,
+) -> Result<(), ReportError> {
     let canvas = canvas.map_err(|source| ReportError::Plot { path: path.clone(), source })?;
     if let Some(canvas) = canvas {
         canvas.save_png(&path).map_err(|source| ReportError::Plot { path: path.clone(), source })?;
@@ -88,7 +92,11 @@ fn write_png(path: PathBuf, canvas: Result<Option<lpnav_plot::Canvas>, lpnav_plo
 /// `summary.json` ([`Summaries`]), `trajectories_<task>.png` and
 /// `metrics_<task>.png` per task present, and `ablation_open_wall.png` when
 /// open-wall planner variants ran.
-pub fn write_reports(records: &[EpisodeRecord], out_dir: &Path, opts: &ReportOptions) -> Result<ReportOutput, ReportError> {
+pub fn write_reports(
+    records: &[EpisodeRecord],
+    out_dir: &Path,
+    opts: &ReportOptions,
+) -> Result<ReportOutput, ReportError> {
     let summaries = Summaries::compute(records, opts.budget_quantile)?;
     std::fs::create_dir_all(out_dir).map_err(ReportError::io("create directory", out_dir))?;
     let calibration: BTreeMap<(Task, u64), calibration::Calibration> =
@@ -105,8 +113,11 @@ pub fn write_reports(records: &[EpisodeRecord], out_dir: &Path, opts: &ReportOpt
     write_text(out_dir.join("tables.md"), &tables_md, &mut files)?;
     write_text(out_dir.join("episodes.csv"), &csv::episodes_csv(records, &calibration)?, &mut files)?;
     let json_path = out_dir.join("summary.json");
-    let json = serde_json::to_string_pretty(&summaries)
-        .map_err(|source| ReportError::Serialize { what: "the summaries", path: json_path.clone(), source })?;
+    let json = serde_json::to_string_pretty(&summaries).map_err(|source| ReportError::Serialize {
+        what: "the summaries",
+        path: json_path.clone(),
+        source,
+    })?;
     write_text(json_path, &json, &mut files)?;
 
     for task in summaries.tasks() {
@@ -122,7 +133,11 @@ pub fn write_reports(records: &[EpisodeRecord], out_dir: &Path, opts: &ReportOpt
 }
 
 /// [`write_reports`] from a JSONL file of saved episode records.
-pub fn report_from_file(jsonl: impl AsRef<Path>, out_dir: &Path, opts: &ReportOptions) -> Result<ReportOutput, ReportError> {
+pub fn report_from_file(
+    jsonl: impl AsRef<Path>,
+    out_dir: &Path,
+    opts: &ReportOptions,
+) -> Result<ReportOutput, ReportError> {
     let records = read_records_jsonl(jsonl)?;
     write_reports(&records, out_dir, opts)
 }
@@ -197,8 +212,13 @@ mod tests {
         assert_eq!(seed, 0);
         assert_eq!(picked.iter().map(|(e, _)| *e).collect::<Vec<_>>(), vec![0, 1, 2]);
         assert!(picked.iter().all(|(e, rs)| rs.len() == 4 && rs.iter().all(|(_, r)| r.episode == *e)));
-        assert!(figures::trajectory_figure(&recs, &cal, Task::OpenWall, &FigureOptions { trajectory_seed: Some(9), ..opts })
-            .is_none());
+        assert!(figures::trajectory_figure(
+            &recs,
+            &cal,
+            Task::OpenWall,
+            &FigureOptions { trajectory_seed: Some(9), ..opts }
+        )
+        .is_none());
     }
 
     #[test]
@@ -212,9 +232,9 @@ mod tests {
         let b = report_from_file(&jsonl, &dir.path().join("b"), &opts).unwrap();
         assert_eq!(a.table2_markdown, b.table2_markdown);
         assert_eq!(a.table3_markdown, b.table3_markdown);
-        // Without ablations there is no ablation chart, and Table III says so
-        // (Full rows still appear: they are the ablation's reference rows).
-        assert!(!b.files.iter().any(|f| f.ends_with("ablation_open_wall.png")) || a.table3_markdown.contains("| DR | Full |"));
+        // Without ablation runs Table III keeps only the Full rows.
+        assert!(b.table3_markdown.contains("| DR | Full |") && b.table3_markdown.contains("| Odom | Full |"));
+        assert!(!b.table3_markdown.contains("Waypoint-only control"));
         let text = std::fs::read_to_string(dir.path().join("b").join("summary.json")).unwrap();
         let back: Summaries = serde_json::from_str(&text).unwrap();
         assert_eq!(back, Summaries::compute(&recs, 0.98).unwrap());
@@ -223,7 +243,10 @@ mod tests {
     #[test]
     fn errors_name_their_place() {
         let dir = tempfile::tempdir().unwrap();
-        let recs: Vec<EpisodeRecord> = small().into_iter().filter(|r| !(r.condition == Condition::T1 && r.task == Task::Indoor && r.seed == 1)).collect();
+        let recs: Vec<EpisodeRecord> = small()
+            .into_iter()
+            .filter(|r| !(r.condition == Condition::T1 && r.task == Task::Indoor && r.seed == 1))
+            .collect();
         let err = write_reports(&recs, dir.path(), &ReportOptions::default()).unwrap_err();
         assert!(matches!(err, ReportError::MissingCalibration { task: Task::Indoor, seed: 1 }), "{err}");
         // An out_dir that is a file cannot be created.

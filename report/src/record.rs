@@ -84,8 +84,13 @@ pub enum Variant {
 
 impl Variant {
     /// Table III row order.
-    pub const ALL: [Variant; 5] =
-        [Variant::Full, Variant::WaypointOnly, Variant::KeyGoalOnly, Variant::NoTeacherForcing, Variant::NoSafetyFilter];
+    pub const ALL: [Variant; 5] = [
+        Variant::Full,
+        Variant::WaypointOnly,
+        Variant::KeyGoalOnly,
+        Variant::NoTeacherForcing,
+        Variant::NoSafetyFilter,
+    ];
 
     pub fn display(self) -> &'static str {
         match self {

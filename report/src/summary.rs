@@ -132,7 +132,12 @@ pub fn pp_nopp_gap(per_seed: &[SeedSummary], task: Task, planner: Condition) -> 
         .filter_map(|s| {
             let reference_completion = completion(reference, s.seed)?;
             let planner_completion = s.summary.completion_share;
-            Some(SeedGap { seed: s.seed, reference_completion, planner_completion, gap: reference_completion - planner_completion })
+            Some(SeedGap {
+                seed: s.seed,
+                reference_completion,
+                planner_completion,
+                gap: reference_completion - planner_completion,
+            })
         })
         .collect();
     let gap = mean_std(&per_seed.iter().map(|g| g.gap).collect::<Vec<_>>()).ok();
@@ -179,13 +184,7 @@ impl Summaries {
             });
         }
         let gaps = aggregates.iter().filter_map(|a| pp_nopp_gap(&per_seed, a.task, a.condition)).collect();
-        Ok(Summaries {
-            budget_quantile,
-            calibration: calibration.into_values().collect(),
-            per_seed,
-            aggregates,
-            gaps,
-        })
+        Ok(Summaries { budget_quantile, calibration: calibration.into_values().collect(), per_seed, aggregates, gaps })
     }
 
     pub fn aggregate(&self, task: Task, condition: Condition) -> Option<&ConditionAggregate> {

@@ -141,8 +141,12 @@ fn profile(c: Condition) -> Profile {
                 Variant::Full => full,
                 Variant::WaypointOnly => Profile { extra_clearance: 0.6, efficiency: 0.82, p_braking: 0.22, ..full },
                 Variant::KeyGoalOnly => Profile { p_stall: 0.3, ..scraper },
-                Variant::NoTeacherForcing => Profile { wobble: 0.3, efficiency: 0.8, p_braking: 0.4, p_contact: 0.2, ..full },
-                Variant::NoSafetyFilter => Profile { p_braking: 0.0, p_contact: 0.14, p_hard: 0.006, efficiency: 0.9, ..full },
+                Variant::NoTeacherForcing => {
+                    Profile { wobble: 0.3, efficiency: 0.8, p_braking: 0.4, p_contact: 0.2, ..full }
+                }
+                Variant::NoSafetyFilter => {
+                    Profile { p_braking: 0.0, p_contact: 0.14, p_hard: 0.006, efficiency: 0.9, ..full }
+                }
             }
         }
     }
@@ -321,7 +325,13 @@ fn episode(cfg: &SyntheticConfig, task: Task, condition: Condition, seed: u64, i
     let delay = rng.range(p.delay_s[0], p.delay_s[1]);
     let reached = !stall && !hard;
     let t_limit = 3.0 * l_obj / v + 10.0;
-    let t_ep = if reached { path_length / (v * efficiency) + delay } else if hard { path_length / v } else { t_limit };
+    let t_ep = if reached {
+        path_length / (v * efficiency) + delay
+    } else if hard {
+        path_length / v
+    } else {
+        t_limit
+    };
     let braking = rng.chance(p.p_braking) || (!p.bypass && rng.chance(0.5)) || stall;
     let contact = rng.chance(p.p_contact);
     let success = reached && !second;

@@ -114,9 +114,8 @@ pub fn fraction_pm(m: &MeanStd) -> String {
 
 /// Renders one block of rows, bolding the best cell of each column.
 fn push_block(out: &mut String, lead: &[String], rows: &[Vec<Cell>], better: &[Better]) {
-    let bold: Vec<Vec<bool>> = (0..better.len())
-        .map(|c| best_rows(&rows.iter().map(|r| r[c].rank).collect::<Vec<_>>(), better[c]))
-        .collect();
+    let bold: Vec<Vec<bool>> =
+        (0..better.len()).map(|c| best_rows(&rows.iter().map(|r| r[c].rank).collect::<Vec<_>>(), better[c])).collect();
     for (i, row) in rows.iter().enumerate() {
         out.push('|');
         out.push_str(&format!(" {} |", lead[i]));
@@ -143,8 +142,7 @@ fn seed_list(seeds: &[u64]) -> String {
 
 /// "500 episodes per seed", or a range when streams differ in length.
 fn episodes_note(s: &Summaries, keep: impl Fn(Task, Condition) -> bool) -> String {
-    let n: Vec<usize> =
-        s.per_seed.iter().filter(|p| keep(p.task, p.condition)).map(|p| p.summary.episodes).collect();
+    let n: Vec<usize> = s.per_seed.iter().filter(|p| keep(p.task, p.condition)).map(|p| p.summary.episodes).collect();
     match (n.iter().min(), n.iter().max()) {
         (Some(lo), Some(hi)) if lo == hi => format!("{lo} episodes per seed"),
         (Some(lo), Some(hi)) => format!("{lo}–{hi} episodes per seed"),
@@ -233,6 +231,18 @@ pub fn calibration_markdown(s: &Summaries) -> String {
         2,
     );
     for c in &s.calibration {
+        if c.t1_successes == 0 {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | 0% | n/a: T1 never succeeded, so no episode counts as on time | n/a | {:.2} | {:.1} |",
+                c.task.display(),
+                c.seed,
+                c.t1_episodes,
+                c.mean_commanded_speed_mps,
+                c.mean_t0_s
+            );
+            continue;
+        }
         let _ = writeln!(
             out,
             "| {} | {} | {} | {}% | {:.2} | {:.1} | {:.2} | {:.1} |",
@@ -266,7 +276,11 @@ pub fn table3_markdown(s: &Summaries) -> String {
         seed_list(&s.seeds(task)),
         episodes_note(s, |t, c| t == task && matches!(c, Condition::Planner { .. })),
     );
-    header(&mut out, &["Mode", "Variant", "T-rel. on-time", "T-rel. late", "Any brush", "Hard coll.", "PP–NoPP gap"], 2);
+    header(
+        &mut out,
+        &["Mode", "Variant", "T-rel. on-time", "T-rel. late", "Any brush", "Hard coll.", "PP–NoPP gap"],
+        2,
+    );
     let better = [Better::Higher, Better::Lower, Better::Lower, Better::Lower, Better::Lower];
     let mut any = false;
     for mode in [PlannerMode::Dr, PlannerMode::Odom] {
@@ -333,7 +347,13 @@ mod tests {
 
     /// `n` episodes of `condition` on seed 0 of `task`, the first `k`
     /// flagged by `flag`.
-    fn stream(task: Task, condition: Condition, n: u32, k: u32, flag: fn(&mut lpnav_nav::metrics::EpisodeResult)) -> Vec<EpisodeRecord> {
+    fn stream(
+        task: Task,
+        condition: Condition,
+        n: u32,
+        k: u32,
+        flag: fn(&mut lpnav_nav::metrics::EpisodeResult),
+    ) -> Vec<EpisodeRecord> {
         (0..n)
             .map(|i| {
                 let mut r = result(22.0, true);

@@ -43,6 +43,7 @@
 //! assert_eq!(received.message, goal);
 //! assert_eq!(received.header.run_id, "doc");
 //! ```
+pub mod cli;
 pub mod config;
 pub mod error;
 pub mod latest;

@@ -17,7 +17,7 @@ use crate::config::DistillConfig;
 use crate::process::{run_distiller, DistillerProcessConfig, DistillerReport};
 use crate::replay::variant_name;
 use anyhow::Context;
-use lpnav_bus::{Bus, BusConfig, Mode};
+use lpnav_bus::Bus;
 use lpnav_model::PlannerVariant;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -33,47 +33,7 @@ pub fn parse_variant(s: &str) -> Result<PlannerVariant, String> {
     }
 }
 
-/// Where the distiller joins the bus: the same flags, with the same
-/// meaning, as `lpnav telemetry`'s (kept here so the training stack does not
-/// depend on the telemetry tools). Without options: the single-machine
-/// default (`configs/zenoh/local.json5`: connect to the local hub on
-/// tcp/127.0.0.1:7448, listen on a free loopback port).
-#[derive(Debug, Clone, Default, clap::Args)]
-pub struct BusArgs {
-    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7448 or
-    /// tcp/ROUTER_HOST:7447. Replaces the config's list.
-    #[arg(long = "connect", value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
-    /// Endpoint to listen on (repeatable). Replaces the config's list.
-    #[arg(long = "listen", value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// Listen on nothing (a pure client of the endpoints given).
-    #[arg(long = "no-listen", conflicts_with = "listen")]
-    pub no_listen: bool,
-    /// Zenoh mode: peer, client or router.
-    #[arg(long, value_name = "MODE")]
-    pub mode: Option<Mode>,
-    /// A Zenoh json5 config file (e.g. configs/zenoh/client.json5).
-    #[arg(long = "zenoh-config", value_name = "FILE")]
-    pub zenoh_config: Option<PathBuf>,
-}
-
-impl BusArgs {
-    pub fn to_config(&self, run_id: &str, sender_id: &str) -> BusConfig {
-        let mut config = BusConfig::local(run_id).with_sender(sender_id);
-        config.config_file.clone_from(&self.zenoh_config);
-        config.mode = self.mode;
-        if !self.connect.is_empty() {
-            config.connect = Some(self.connect.clone());
-        }
-        if self.no_listen {
-            config.listen = Some(Vec::new());
-        } else if !self.listen.is_empty() {
-            config.listen = Some(self.listen.clone());
-        }
-        config
-    }
-}
+pub use lpnav_bus::cli::BusArgs;
 
 /// Arguments of the distiller process.
 #[derive(Debug, Clone, clap::Args)]

@@ -34,6 +34,10 @@
 //! assert!(r1.iter().all(|r| !r.result.success() && r.result.sustained_braking));
 //! assert_eq!(t1[0].layout, r1[0].layout, "same index, same scene");
 //! ```
+// EvalError carries its sources (teacher, distiller) unboxed: errors are
+// the cold path of a run, and 136 bytes per Result is not worth the boxes.
+#![allow(clippy::result_large_err)]
+
 pub mod cli;
 pub mod collector;
 pub mod config;

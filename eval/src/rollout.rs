@@ -108,6 +108,16 @@ pub struct DemoOptions {
     pub actor_id: String,
     /// Variants to emit chunks for (both from the same rollout).
     pub variants: Vec<ObsVariant>,
+    /// Labels dpsi* are clipped to +-this, rad (the planner head's
+    /// dpsi_max): a larger target produces the same in-place turn on the
+    /// body but would dominate the squared error of a bounded head. 0 = no clip.
+    pub label_clip_rad: f32,
+    /// Std of a slowly varying (Ornstein-Uhlenbeck) perturbation added to
+    /// the executed heading of teacher-driven episodes, rad; the labels stay
+    /// clean (DART-style noise injection). 0 = none.
+    pub command_noise_rad: f32,
+    /// Correlation time of that perturbation, s.
+    pub command_noise_time_s: f32,
 }
 
 /// What a demo collection produced.
@@ -119,7 +129,8 @@ pub struct DemoStats {
     pub chunks: usize,
     /// Episodes the student drove.
     pub student_episodes: usize,
-    /// Episode results of the collection rollouts (teacher quality check).
+    /// Episode results of the collection rollouts (teacher quality check),
+    /// in the order of the episode set.
     pub results: Vec<lpnav_nav::metrics::EpisodeResult>,
 }
 
@@ -170,6 +181,8 @@ impl DemoRecorder {
         student: bool,
     ) -> Result<(), EvalError> {
         let cell = self.t * self.n + env;
+        let clip = self.opts.label_clip_rad;
+        let label_dpsi = if clip > 0.0 { label_dpsi.clamp(-clip, clip) } else { label_dpsi };
         for (k, b) in self.builders.iter().enumerate() {
             let d = b.dim();
             let row = &mut self.obs[k][cell * d..(cell + 1) * d];
@@ -250,6 +263,16 @@ struct Slot {
     start: bool,
     /// The student drives this episode (DAgger).
     student: bool,
+    /// Heading perturbation of noisy teacher-driven demos, rad, and its RNG.
+    noise: f32,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+/// One draw from N(0, 1) (Box-Muller).
+fn normal(rng: &mut impl rand::Rng) -> f32 {
+    let u1 = 1.0 - rng.random::<f32>();
+    let u2 = rng.random::<f32>();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
 struct Plan<'a> {
@@ -332,10 +355,10 @@ pub fn collect_demos(
         demo: Some((opts.clone(), student)),
     };
     let mut stats = DemoStats::default();
-    let mut results = Vec::new();
-    run(fleet, &plan, setups, cfg, progress, &mut |_, r| results.push(r.result), Some((sink, &mut stats)))?;
-    stats.episodes = results.len();
-    stats.results = results;
+    let mut results = vec![None; setups.len()];
+    run(fleet, &plan, setups, cfg, progress, &mut |i, r| results[i] = Some(r.result), Some((sink, &mut stats)))?;
+    stats.results = results.into_iter().flatten().collect();
+    stats.episodes = stats.results.len();
     Ok(stats)
 }
 
@@ -391,6 +414,12 @@ fn run(
     let mut labels = vec![0.0f32; n];
     let mut heading = vec![0.0f32; n];
     let max_steps = (cfg.time_limit_s / dt).round().max(1.0) as u32;
+    let (noise_std, noise_rho) = match &plan.demo {
+        Some((o, _)) if o.command_noise_rad > 0.0 => {
+            (o.command_noise_rad, (-dt / o.command_noise_time_s.max(dt)).exp())
+        }
+        _ => (0.0, 0.0),
+    };
 
     loop {
         // Refill idle envs from the episode set.
@@ -435,6 +464,8 @@ fn run(
                 dr_pred: dr,
                 start: true,
                 student: student_drives,
+                noise: 0.0,
+                rng: rand::SeedableRng::seed_from_u64(mix(s.noise_seed ^ 0x0d1e)),
             });
             next += 1;
         }
@@ -506,7 +537,7 @@ fn run(
         // Commands.
         for i in 0..n {
             active[i] = slots[i].is_some();
-            let Some(slot) = &slots[i] else {
+            let Some(slot) = &mut slots[i] else {
                 commands[i] = Command::default();
                 continue;
             };
@@ -515,6 +546,11 @@ fn run(
                 Steering::KeyGoal => body_bearing(slot.obs.pose, s.layout.goal),
                 Steering::Planner(_) => net_dpsi[i],
                 Steering::Teacher if slot.student => net_dpsi[i],
+                Steering::Teacher if noise_std > 0.0 => {
+                    // Stationary OU process: std noise_std, correlation time tau.
+                    slot.noise = noise_rho * slot.noise + noise_std * (1.0 - noise_rho * noise_rho).sqrt() * normal(&mut slot.rng);
+                    heading[i] + slot.noise
+                }
                 Steering::Teacher => heading[i],
             };
             commands[i] = Command { dpsi, speed: s.v_cmd };

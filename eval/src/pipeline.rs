@@ -198,6 +198,9 @@ pub fn run_with_fleet(
     let config_path = out_dir.join("config.toml");
     std::fs::write(&config_path, cfg.to_toml()?).map_err(EvalError::write(&config_path))?;
     let jsonl_path = out_dir.join("episodes.jsonl");
+    // pipeline.md grows as the run goes (a long background run can be
+    // watched, and a killed one keeps its log); the end rewrites it whole.
+    let summary_path = out_dir.join("pipeline.md");
     let jsonl_file = std::fs::File::create(&jsonl_path).map_err(EvalError::write(&jsonl_path))?;
     let mut jsonl = std::io::BufWriter::new(jsonl_file);
 
@@ -266,6 +269,7 @@ pub fn run_with_fleet(
                 let _ = writeln!(log, "- {:<12} {:<36} {}", task.key(), cond.display(), quick(&results));
                 append_records(&mut jsonl, &jsonl_path, &recs)?;
                 records.extend(recs);
+                save_log(&summary_path, &log)?;
             }
         }
         timings.push((format!("seed {seed}: reference conditions"), t.elapsed().as_secs_f64()));
@@ -298,6 +302,7 @@ pub fn run_with_fleet(
             };
             let stats = feed(fleet, &all, &opts, None, &rollout, &mut distillers, Some(&demo_bar), &what)?;
             log_demo_stats(&mut log, &what, &all, &stats);
+            save_log(&summary_path, &log)?;
             demo_bar.finish_and_clear();
             timings.push((format!("seed {seed}: {what} collection"), t.elapsed().as_secs_f64()));
 
@@ -305,6 +310,7 @@ pub fn run_with_fleet(
                 let name = format!("{} {}", lpnav_distill::policy_name(job.variant), variant_key(job.trained_as));
                 let t = Instant::now();
                 train(distiller, cfg.distill.train_steps, progress, &format!("seed {seed}: {name}"), &mut log)?;
+                save_log(&summary_path, &log)?;
                 for round in 0..cfg.demo.dagger_rounds {
                     let first = cfg.demo.episodes_per_task + round * cfg.demo.dagger_episodes_per_task;
                     let mut all = Vec::new();
@@ -341,6 +347,7 @@ pub fn run_with_fleet(
                         let _ = writeln!(log, "- {:<12} {:<36} {}", task.key(), cond.display(), quick(&results));
                         append_records(&mut jsonl, &jsonl_path, &recs)?;
                         records.extend(recs);
+                save_log(&summary_path, &log)?;
                     }
                 }
                 timings.push((format!("seed {seed}: evaluate {name}"), t.elapsed().as_secs_f64()));
@@ -367,7 +374,6 @@ pub fn run_with_fleet(
     if let Some(r) = &report {
         let _ = writeln!(log, "{}\n{}\n{}", r.table2_markdown, r.calibration_markdown, r.table3_markdown);
     }
-    let summary_path = out_dir.join("pipeline.md");
     std::fs::write(&summary_path, &log).map_err(EvalError::write(&summary_path))?;
     Ok(PipelineOutcome { out_dir: out_dir.to_path_buf(), records, report, wall_s, summary_markdown: log })
 }
@@ -386,6 +392,10 @@ fn log_demo_stats(log: &mut String, what: &str, setups: &[EpisodeSetup], stats: 
         "- {what}: {} labelled steps in {} chunks per variant, {} episodes driven by the student",
         stats.labelled_steps, stats.chunks, stats.student_episodes
     );
+}
+
+fn save_log(path: &Path, log: &str) -> Result<(), EvalError> {
+    std::fs::write(path, log).map_err(EvalError::write(path))
 }
 
 fn append_records(out: &mut impl std::io::Write, path: &Path, recs: &[EpisodeRecord]) -> Result<(), EvalError> {

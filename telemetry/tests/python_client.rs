@@ -22,9 +22,11 @@ fn python_client_decodes_live_telemetry() {
     let publishing = {
         let stop = Arc::clone(&stop);
         std::thread::spawn(move || {
-            let mut sent = 0;
+            // Chunks keep one step counter: the demo step must keep equalling
+            // the envelope seq however slowly the Python client starts.
+            let mut sent = 0u64;
             while !stop.load(Ordering::Relaxed) {
-                sent += common::publish_for(&publishers, 50.0, Duration::from_millis(200)).len();
+                sent += common::publish_from(&publishers, sent, 50.0, Duration::from_millis(200)).len() as u64;
             }
             sent
         })

@@ -54,18 +54,30 @@ pub fn publish_for(
     rate_hz: f64,
     duration: Duration,
 ) -> Vec<(String, u64, Instant)> {
+    publish_from(publishers, 0, rate_hz, duration)
+}
+
+/// [`publish_for`] whose demo step counter starts at `first_step`, so a caller
+/// publishing in chunks keeps one step sequence (step == seq per stream).
+pub fn publish_from(
+    publishers: &[(String, Publisher<Telemetry>)],
+    first_step: u64,
+    rate_hz: f64,
+    duration: Duration,
+) -> Vec<(String, u64, Instant)> {
     let rays = RayTable::builtin();
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let start = Instant::now();
     let mut sent = Vec::new();
-    let mut step = 0u64;
+    let mut tick = 0u64;
     while start.elapsed() < duration {
+        let step = first_step + tick;
         for (i, (key, p)) in publishers.iter().enumerate() {
             let seq = p.send(&demo_telemetry(i, step, &rays)).expect("send");
             sent.push((key.clone(), seq, Instant::now()));
         }
-        step += 1;
-        if let Some(wait) = (start + period.mul_f64(step as f64)).checked_duration_since(Instant::now()) {
+        tick += 1;
+        if let Some(wait) = (start + period.mul_f64(tick as f64)).checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
         }
     }

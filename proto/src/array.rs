@@ -33,8 +33,8 @@ impl F32Array {
                 found: self.data.len(),
             });
         }
-        if let Some((index, &value)) = self.data.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(ValidationError::NonFinite { field, index, value });
+        if let Some(index) = first_non_finite(&self.data) {
+            return Err(ValidationError::NonFinite { field, index, value: self.data[index] });
         }
         Ok(())
     }
@@ -58,10 +58,44 @@ struct Wire<B> {
 /// through a byte vector).
 struct F32Values(Vec<f32>);
 
+/// Index of the first NaN or infinity. Every message is scanned on both
+/// encode and decode, so this is on the ingest hot path: blocks are reduced
+/// without an early exit (the compiler vectorises that), and only a block
+/// that holds a bad value is searched element by element.
+pub fn first_non_finite(data: &[f32]) -> Option<usize> {
+    const BLOCK: usize = 256;
+    // Exponent bits all ones = infinity or NaN.
+    const EXP: u32 = 0x7f80_0000;
+    for (b, block) in data.chunks(BLOCK).enumerate() {
+        let all_finite = block.iter().fold(true, |ok, v| ok & (v.to_bits() & EXP != EXP));
+        if !all_finite {
+            return block.iter().position(|v| !v.is_finite()).map(|i| b * BLOCK + i);
+        }
+    }
+    None
+}
+
 fn f32s_from_le(bytes: &[u8]) -> Option<Vec<f32>> {
     if bytes.len() % 4 != 0 {
         return None;
     }
+    #[cfg(target_endian = "little")]
+    {
+        // The wire bytes are the in-memory f32s: one memcpy into an
+        // allocation of the right size (the received buffer need not be
+        // 4-byte aligned, so it cannot be reinterpreted in place).
+        let n = bytes.len() / 4;
+        let mut values: Vec<f32> = Vec::with_capacity(n);
+        // SAFETY: the allocation holds `n` f32s = `bytes.len()` bytes; every
+        // bit pattern is a valid f32, the regions cannot overlap (fresh
+        // allocation), and `set_len` follows the full initialisation.
+        unsafe {
+            std::ptr::copy_nonoverlapping(bytes.as_ptr(), values.as_mut_ptr().cast::<u8>(), bytes.len());
+            values.set_len(n);
+        }
+        Some(values)
+    }
+    #[cfg(not(target_endian = "little"))]
     Some(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
 }
 
@@ -112,5 +146,35 @@ impl<'de> Deserialize<'de> for F32Array {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let w = Wire::<F32Values>::deserialize(d)?;
         Ok(F32Array { shape: w.shape, data: w.bytes.0 })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_non_finite_finds_the_first_bad_value_in_any_block() {
+        let clean: Vec<f32> = (0..1000).map(|i| i as f32 * 0.5 - 100.0).collect();
+        assert_eq!(first_non_finite(&clean), None);
+        assert_eq!(first_non_finite(&[]), None);
+        assert_eq!(first_non_finite(&[f32::MAX, f32::MIN, f32::MIN_POSITIVE, -0.0]), None);
+        for (at, bad) in [(0, f32::NAN), (255, f32::INFINITY), (256, f32::NEG_INFINITY), (999, -f32::NAN)] {
+            let mut v = clean.clone();
+            v[at] = bad;
+            // A later bad value never hides an earlier one.
+            v[999.min(at + 300)] = f32::NAN;
+            assert_eq!(first_non_finite(&v), Some(at), "bad value {bad} at {at}");
+        }
+    }
+
+    #[test]
+    fn wire_f32s_round_trip_from_unaligned_bytes() {
+        let values = [1.5f32, -2.25, 3.0e-39, f32::MAX];
+        let mut bytes = vec![0u8];
+        bytes.extend(values.iter().flat_map(|v| v.to_le_bytes()));
+        // Offset by one byte: the received buffer need not be aligned.
+        assert_eq!(f32s_from_le(&bytes[1..]).as_deref(), Some(&values[..]));
+        assert_eq!(f32s_from_le(&bytes[1..7]), None, "6 bytes are not whole f32s");
     }
 }

@@ -164,6 +164,12 @@ impl WeightsUpdate {
             for d in &t.value.shape {
                 h.update(&d.to_le_bytes());
             }
+            // One call over the whole array (the in-memory f32s are the
+            // little-endian bytes): per-value calls made this checksum the
+            // slowest part of receiving weights.
+            #[cfg(target_endian = "little")]
+            h.update(bytemuck::cast_slice(&t.value.data));
+            #[cfg(not(target_endian = "little"))]
             for v in &t.value.data {
                 h.update(&v.to_le_bytes());
             }
@@ -379,8 +385,8 @@ impl WireMessage for NavGoal {
     const KIND: MessageKind = MessageKind::NavGoal;
     fn validate(&self) -> Result<(), ValidationError> {
         let vals = [self.goal_body[0], self.goal_body[1], self.speed];
-        if let Some((index, &value)) = vals.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(ValidationError::NonFinite { field: "nav_goal", index, value });
+        if let Some(index) = crate::array::first_non_finite(&vals) {
+            return Err(ValidationError::NonFinite { field: "nav_goal", index, value: vals[index] });
         }
         Ok(())
     }

@@ -17,7 +17,8 @@
 //! ```
 use lpnav_bus::{Bus, BusError};
 use lpnav_model::{to_f32_vec as to_vec, ActorCritic, BackboneActorCritic, BackboneConfig, NamedState};
-use lpnav_proto::messages::{ActorHello, EpisodeStats, EpisodeSummary, Telemetry, TrajectoryChunk, WeightsUpdate};
+use lpnav_nav::command::VelocityCurriculumState;
+use lpnav_proto::messages::{ActorHello, CurriculumUpdate, EpisodeStats, EpisodeSummary, Telemetry, TrajectoryChunk, WeightsUpdate};
 use lpnav_ppo::{ChunkRecorder, StepOutcome};
 use lpnav_sim::env::{EnvConfig, VecEnv};
 use lpnav_sim::scene;
@@ -97,6 +98,29 @@ pub struct ActorSummary {
     pub weights_version: u64,
     pub weights_updates: u64,
     pub rejected_weights: u64,
+    /// The commanded-speed cap the envs sampled under at the end, m/s.
+    pub curriculum_v_max: f32,
+    /// Curriculum states adopted from the learner.
+    pub curriculum_updates: u64,
+    /// Curriculum states refused (a level this actor's config lacks).
+    pub rejected_curriculum: u64,
+}
+
+/// Adopts the learner's curriculum state, or counts and reports a refusal
+/// (the actor keeps sampling under its current speed cap).
+fn adopt_curriculum(envs: &mut VecEnv, update: &CurriculumUpdate, summary: &mut ActorSummary, actor_id: &str) {
+    let state = VelocityCurriculumState {
+        level: update.level as usize,
+        episodes_at_level: update.episodes_at_level,
+        score_average: update.score_average,
+    };
+    match envs.adopt_curriculum(state) {
+        Ok(_) => summary.curriculum_updates += 1,
+        Err(e) => {
+            summary.rejected_curriculum += 1;
+            eprintln!("actor {actor_id}: refusing curriculum level {} from the learner: {e}", update.level);
+        }
+    }
 }
 
 fn tensor(data: &[f32], rows: usize, cols: usize) -> Tensor {
@@ -130,6 +154,7 @@ pub fn run_actor(
         config_toml: toml_of(env_cfg, cfg),
     })?;
     let weights_sub = bus.subscribe::<WeightsUpdate>(&keys.weights(&cfg.policy))?;
+    let curriculum_sub = bus.subscribe::<CurriculumUpdate>(&keys.curriculum(&cfg.policy))?;
     let traj = bus.publisher::<TrajectoryChunk>(&keys.traj(actor_id))?;
     let stats = bus.publisher::<EpisodeStats>(&keys.stats(actor_id))?;
     let telemetry = bus.publisher::<Telemetry>(&keys.telemetry(actor_id))?;
@@ -153,6 +178,11 @@ pub fn run_actor(
         }
     };
     summary.weights_version = policy.load_weights_update(&first)?;
+    // The learner owns the curriculum (one level for every env of the run):
+    // take its current state now, then follow its broadcasts.
+    if let Some(c) = bus.fetch_latest::<CurriculumUpdate>(&keys.curriculum(&cfg.policy), Duration::from_millis(500))? {
+        adopt_curriculum(&mut envs, &c.message, &mut summary, actor_id);
+    }
 
     let dims = lpnav_model::PolicyDims { obs: od, critic_obs: cd, action: 29 };
     let (mut rewards, mut dones, mut timeouts, mut timeout_critic) = (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![]);
@@ -197,6 +227,9 @@ pub fn run_actor(
         }
         if stop.load(Ordering::Relaxed) {
             break;
+        }
+        while let Some(c) = curriculum_sub.try_recv()? {
+            adopt_curriculum(&mut envs, &c.message, &mut summary, actor_id);
         }
         let version = summary.weights_version;
         last_chunk_version = version;
@@ -243,6 +276,7 @@ pub fn run_actor(
             ],
         })?;
     }
+    summary.curriculum_v_max = envs.curriculum.v_max();
     Ok(summary)
 }
 

@@ -5,9 +5,9 @@
 Each sample is an lpnav envelope (see lpnav-proto, module `envelope`):
 
     bytes 0..4   magic b"LPNV"
-    bytes 4..6   schema version, u16 little-endian (1)
+    bytes 4..6   schema version, u16 little-endian (SCHEMA_VERSION below)
     byte  6      kind tag (5 = Telemetry; 1 trajectory, 2 demo, 3 weights,
-                 4 episode stats, 6 actor hello, 7 nav goal)
+                 4 episode stats, 6 actor hello, 7 nav goal, 8 curriculum)
     byte  7      reserved, 0
     then bincode 2.0 "standard" (little-endian, varint integers) of
       Header {run_id: str, sender_id: str, seq: u64, timestamp_ns: u64}
@@ -48,9 +48,16 @@ class Reader:
         return self.data[self.pos - n:self.pos].decode()
 
 
+# lpnav_proto::SCHEMA_VERSION this client was written for.
+SCHEMA_VERSION = 2
+
+
 def decode(data):
-    if data[:4] != b"LPNV" or struct.unpack_from("<H", data, 4)[0] != 1:
-        raise ValueError("not an lpnav schema-1 envelope")
+    if data[:4] != b"LPNV":
+        raise ValueError("not an lpnav envelope (magic %r)" % data[:4])
+    version = struct.unpack_from("<H", data, 4)[0]
+    if version != SCHEMA_VERSION:
+        raise ValueError("lpnav schema version %d, this client reads %d" % (version, SCHEMA_VERSION))
     r = Reader(data, 8)
     out = {"kind": data[6], "run_id": r.string(), "sender_id": r.string(), "seq": r.varint(), "timestamp_ns": r.varint()}
     if out["kind"] == 5:

@@ -16,6 +16,7 @@ fn reencode(env: &lpnav_proto::Envelope<AnyMessage>) -> Vec<u8> {
         AnyMessage::Telemetry(m) => envelope::encode(h, m.as_ref()),
         AnyMessage::ActorHello(m) => envelope::encode(h, m),
         AnyMessage::NavGoal(m) => envelope::encode(h, m),
+        AnyMessage::Curriculum(m) => envelope::encode(h, m),
     };
     out.expect("a decoded message is valid, so it must encode")
 }

@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::Path;
 
 /// Columns of `scalars.csv`, in order.
-pub const COLUMNS: [&str; 16] = [
+pub const COLUMNS: [&str; N_COLUMNS] = [
     "iteration",
     "env_steps",
     "wall_s",
@@ -21,12 +21,14 @@ pub const COLUMNS: [&str; 16] = [
     "mean_policy_lag",
     "dropped_chunks",
     "track_goal_velocity",
+    "curriculum_v_max",
 ];
+pub const N_COLUMNS: usize = 17;
 
 /// Appends rows to the CSV, writing the header for a new file.
 pub struct ScalarLog {
     file: std::fs::File,
-    pub rows: Vec<[f64; 16]>,
+    pub rows: Vec<[f64; N_COLUMNS]>,
 }
 
 impl ScalarLog {
@@ -36,7 +38,7 @@ impl ScalarLog {
             if let Ok(text) = std::fs::read_to_string(path) {
                 for line in text.lines().skip(1) {
                     let vals: Vec<f64> = line.split(',').filter_map(|v| v.parse().ok()).collect();
-                    if let Ok(row) = <[f64; 16]>::try_from(vals) {
+                    if let Ok(row) = <[f64; N_COLUMNS]>::try_from(vals) {
                         rows.push(row);
                     }
                 }
@@ -50,7 +52,7 @@ impl ScalarLog {
         Ok(Self { file, rows })
     }
 
-    pub fn push(&mut self, row: [f64; 16]) -> std::io::Result<()> {
+    pub fn push(&mut self, row: [f64; N_COLUMNS]) -> std::io::Result<()> {
         let text: Vec<String> = row.iter().map(|v| format!("{v}")).collect();
         writeln!(self.file, "{}", text.join(","))?;
         self.file.flush()?;
@@ -59,7 +61,7 @@ impl ScalarLog {
     }
 
     /// One panel per curve (reward, episode length, goal-velocity tracking,
-    /// env-steps/s), stacked, against iteration.
+    /// env-steps/s, curriculum speed cap), stacked, against iteration.
     pub fn save_png(&self, path: &Path) -> Result<(), lpnav_plot::PlotError> {
         let series = |col: usize| self.rows.iter().filter(|r| r[col].is_finite()).map(|r| [r[0], r[col]]).collect::<Vec<_>>();
         let panels = [
@@ -67,6 +69,7 @@ impl ScalarLog {
             ("mean episode length (policy steps)", 5),
             ("track_goal_velocity per episode", 15),
             ("env steps / s", 3),
+            ("velocity curriculum: commanded-speed cap (m/s)", 16),
         ];
         let (w, h) = (900u32, 260u32);
         let mut stacked = lpnav_plot::Canvas::new(w, h * panels.len() as u32, lpnav_plot::Rgba::WHITE);

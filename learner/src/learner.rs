@@ -4,7 +4,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use lpnav_bus::{AliveEvent, Bus, BusError};
 use lpnav_model::{BackboneActorCritic, BackboneConfig, NamedState};
 use lpnav_ppo::{Ppo, PpoConfig, UpdateStats};
-use lpnav_proto::messages::{EpisodeStats, TrajectoryChunk, WeightsUpdate};
+use lpnav_nav::command::{VelocityCurriculum, VelocityCurriculumConfig, VelocityCurriculumState};
+use lpnav_proto::messages::{CurriculumUpdate, EpisodeStats, TrajectoryChunk, WeightsUpdate};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -77,6 +78,42 @@ pub enum LearnerError {
     Device(String),
     #[error("--resume: no checkpoint in {0}")]
     NothingToResume(String),
+    #[error("curriculum state in checkpoint {path}: {reason}")]
+    CurriculumState { path: String, reason: String },
+    #[error("curriculum config: {0}")]
+    CurriculumConfig(#[from] lpnav_nav::ConfigError),
+}
+
+/// Checkpoint metadata key of the learner's curriculum state (JSON).
+pub const META_CURRICULUM: &str = "lpnav.curriculum";
+
+/// The curriculum as the learner broadcasts it.
+fn curriculum_update(curriculum: &VelocityCurriculum, learner_version: u64) -> CurriculumUpdate {
+    let s = curriculum.state();
+    CurriculumUpdate {
+        learner_version,
+        level: s.level as u32,
+        v_max_mps: curriculum.v_max(),
+        episodes_at_level: s.episodes_at_level,
+        score_average: s.score_average,
+    }
+}
+
+/// Restores the curriculum saved in a checkpoint's metadata; a checkpoint
+/// from before curricula were saved starts the curriculum afresh (said on
+/// stderr), a corrupt or out-of-range state is an error naming the file.
+fn restore_curriculum(
+    cfg: &VelocityCurriculumConfig,
+    metadata: &BTreeMap<String, String>,
+    path: &std::path::Path,
+) -> Result<VelocityCurriculum, LearnerError> {
+    let bad = |reason: String| LearnerError::CurriculumState { path: path.display().to_string(), reason };
+    let Some(json) = metadata.get(META_CURRICULUM) else {
+        eprintln!("learner: {} holds no curriculum state; the curriculum starts at level 0", path.display());
+        return Ok(VelocityCurriculum::new(cfg.clone())?);
+    };
+    let state: VelocityCurriculumState = serde_json::from_str(json).map_err(|e| bad(format!("`{json}`: {e}")))?;
+    VelocityCurriculum::from_state(cfg.clone(), state).map_err(|e| bad(e.to_string()))
 }
 
 /// Policy lag (learner version minus behaviour version) of every sample trained on.
@@ -122,6 +159,8 @@ pub struct LearnerSummary {
     pub actors_seen: BTreeSet<String>,
     pub wall_s: f64,
     pub final_checkpoint: Option<std::path::PathBuf>,
+    /// The curriculum's state at the end (saved in the final checkpoint).
+    pub curriculum: VelocityCurriculumState,
 }
 
 fn device_of(name: &str) -> Result<Device, LearnerError> {
@@ -142,6 +181,7 @@ pub fn run_learner(
     cfg: &LearnerConfig,
     ppo_cfg: &PpoConfig,
     model_cfg: &BackboneConfig,
+    curriculum_cfg: &VelocityCurriculumConfig,
     resume: bool,
     stop: &AtomicBool,
 ) -> Result<LearnerSummary, LearnerError> {
@@ -159,10 +199,20 @@ pub fn run_learner(
     let normalize_after = ppo_cfg.update_normalizers;
     let mut ppo = Ppo::new(model, PpoConfig { update_normalizers: false, ..ppo_cfg.clone() })?;
     let mut summary = LearnerSummary::default();
+    // One curriculum for the whole run, fed by every actor's episodes: its
+    // promotion thresholds describe the population, not one actor's envs.
+    let mut curriculum = VelocityCurriculum::new(curriculum_cfg.clone())?;
     if resume {
         let (_, path) = dir.latest_checkpoint().ok_or_else(|| LearnerError::NothingToResume(dir.root.display().to_string()))?;
-        ppo.load_checkpoint(&path)?;
+        let metadata = ppo.load_checkpoint(&path)?;
+        curriculum = restore_curriculum(curriculum_cfg, &metadata, &path)?;
     }
+    let checkpoint = |ppo: &Ppo<BackboneActorCritic>, curriculum: &VelocityCurriculum| -> Result<(), LearnerError> {
+        let state = serde_json::to_string(curriculum.state()).unwrap_or_default();
+        let extra = BTreeMap::from([(META_CURRICULUM.to_string(), state)]);
+        ppo.save_checkpoint_with(&dir.checkpoint(ppo.version()), &extra)?;
+        Ok(())
+    };
     summary.first_iteration = ppo.version();
     let io = |path: &std::path::Path| {
         let p = path.display().to_string();
@@ -180,6 +230,8 @@ pub fn run_learner(
         .into_iter()
         .map(|k| lpnav_proto::keys::leaf(&k).to_string())
         .collect();
+    let curriculum_pub = bus.latest_publisher::<CurriculumUpdate>(&keys.curriculum(&cfg.policy))?;
+    curriculum_pub.send(&curriculum_update(&curriculum, ppo.version()))?;
     weights.send(&ppo.model().to_weights_update(&cfg.policy, ppo.version())?)?;
 
     let bar = if cfg.progress { ProgressBar::new(cfg.iterations) } else { ProgressBar::hidden() };
@@ -216,6 +268,14 @@ pub fn run_learner(
                     lengths.push(e.length_steps as f32);
                     if let Some((_, v)) = e.reward_terms.iter().find(|(n, _)| n == "track_goal_velocity") {
                         tracking.push(*v);
+                    }
+                    if curriculum.record_episode(e.tracking_score) {
+                        eprintln!(
+                            "learner: curriculum promoted to level {} (v_max {} m/s) at iteration {}",
+                            curriculum.level(),
+                            curriculum.v_max(),
+                            ppo.version()
+                        );
                     }
                 }
                 summary.episodes += s.message.episodes.len() as u64;
@@ -273,6 +333,9 @@ pub fn run_learner(
             }
         }
         weights.send(&ppo.model().to_weights_update(&cfg.policy, ppo.version())?)?;
+        // Every iteration, promoted or not: small, and it keeps each actor's
+        // view (and the late-joiner queryable) current.
+        curriculum_pub.send(&curriculum_update(&curriculum, ppo.version()))?;
         summary.iterations += 1;
         // 3. Log.
         let mean = |v: &[f32]| if v.is_empty() { f64::NAN } else { v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64 };
@@ -294,6 +357,7 @@ pub fn run_learner(
             summary.lag.mean(),
             summary.lag.dropped_chunks as f64,
             mean(&tracking),
+            curriculum.v_max() as f64,
         ])
         .map_err(io(&dir.scalars()))?;
         bar.set_position(ppo.version());
@@ -315,15 +379,16 @@ pub fn run_learner(
             let _ = log.save_png(&dir.curves());
         }
         if cfg.checkpoint_every > 0 && ppo.version() % cfg.checkpoint_every == 0 {
-            ppo.save_checkpoint(&dir.checkpoint(ppo.version()))?;
+            checkpoint(&ppo, &curriculum)?;
             last_checkpoint_version = ppo.version();
         }
         summary.last_stats = Some(upd);
     }
     // Final checkpoint (also on Ctrl-C).
     if ppo.version() != last_checkpoint_version || dir.latest_checkpoint().is_none() {
-        ppo.save_checkpoint(&dir.checkpoint(ppo.version()))?;
+        checkpoint(&ppo, &curriculum)?;
     }
+    summary.curriculum = curriculum.state().clone();
     summary.final_checkpoint = dir.latest_checkpoint().map(|(_, p)| p);
     let _ = log.save_png(&dir.curves());
     bar.finish_and_clear();

@@ -177,10 +177,20 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
     let stop = stop_flag()?;
     let bus = Bus::open(&args.net.bus(&file.run.name).with_sender("learner")).context("opening the Zenoh session")?;
     eprintln!("learner: run `{}`, {}, writing {}", file.run.name, bus.config().describe(), dir.root.display());
-    let s = run_learner(&bus, &dir, &file.learner, &file.ppo, &file.model, args.resume, &stop)?;
+    let curriculum = &file.env.nav.command.curriculum;
+    let s = run_learner(&bus, &dir, &file.learner, &file.ppo, &file.model, curriculum, args.resume, &stop)?;
     println!("lpnav learner: {} iterations ({}..{}) in {:.1} s", s.iterations, s.first_iteration, s.first_iteration + s.iterations, s.wall_s);
     println!("  env steps       {} ({:.0}/s), episodes {}", s.env_steps, s.env_steps as f64 / s.wall_s.max(1e-9), s.episodes);
     println!("  actors seen     {}", s.actors_seen.iter().cloned().collect::<Vec<_>>().join(", "));
+    let levels = &curriculum.levels_mps;
+    println!(
+        "  curriculum      level {} of {} (v_max {} m/s), {} episodes at it, tracking score {:.3}",
+        s.curriculum.level,
+        levels.len(),
+        levels.get(s.curriculum.level).copied().unwrap_or(f32::NAN),
+        s.curriculum.episodes_at_level,
+        s.curriculum.score_average
+    );
     if let Some(u) = &s.last_stats {
         println!(
             "  last update     policy {:.4} value {:.4} entropy {:.3} kl {:.4} clip {:.3} ev {:.3} lr {:.2e} ({:.0} samples/s)",
@@ -202,8 +212,17 @@ pub fn actor(args: ActorArgs) -> Result<()> {
     let bus = Bus::open(&args.net.bus(&file.run.name).with_sender(&args.actor_id)).context("opening the Zenoh session")?;
     let s = run_actor(&bus, &args.actor_id, &file.env, &file.actor, &file.model, &stop)?;
     eprintln!(
-        "actor {}: {} chunks, {} env steps, {} episodes, weights v{} ({} updates, {} refused)",
-        args.actor_id, s.chunks, s.env_steps, s.episodes, s.weights_version, s.weights_updates, s.rejected_weights
+        "actor {}: {} chunks, {} env steps, {} episodes, weights v{} ({} updates, {} refused), curriculum v_max {} m/s ({} updates, {} refused)",
+        args.actor_id,
+        s.chunks,
+        s.env_steps,
+        s.episodes,
+        s.weights_version,
+        s.weights_updates,
+        s.rejected_weights,
+        s.curriculum_v_max,
+        s.curriculum_updates,
+        s.rejected_curriculum
     );
     Ok(())
 }

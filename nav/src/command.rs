@@ -484,6 +484,10 @@ impl VelocityCurriculum {
         &self.state
     }
 
+    pub fn config(&self) -> &VelocityCurriculumConfig {
+        &self.cfg
+    }
+
     pub fn level(&self) -> usize {
         self.state.level
     }

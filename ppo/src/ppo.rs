@@ -47,6 +47,7 @@ use lpnav_model::{ActorCritic, StateDict, TensorFile};
 use lpnav_proto::messages::TrajectoryChunk;
 use lpnav_proto::WireMessage;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 use tch::{Kind, Tensor};
@@ -674,6 +675,13 @@ impl<M: ActorCritic> Ppo<M> {
     /// Writes network, optimiser moments, learning rate and version to one
     /// safetensors file, atomically.
     pub fn save_checkpoint(&self, path: &Path) -> Result<(), PpoError> {
+        self.save_checkpoint_with(path, &BTreeMap::new())
+    }
+
+    /// [`save_checkpoint`](Self::save_checkpoint) plus the caller's own
+    /// metadata (the learner's curriculum state), returned by
+    /// [`load_checkpoint`](Self::load_checkpoint). Keys may not shadow PPO's.
+    pub fn save_checkpoint_with(&self, path: &Path, extra: &BTreeMap<String, String>) -> Result<(), PpoError> {
         let mut tensors = StateDict::new();
         tensors.extend_prefixed(MODEL_PREFIX, self.model.state_dict()?);
         tensors.extend_prefixed(OPTIMIZER_PREFIX, self.optimizer.state_dict()?);
@@ -686,6 +694,9 @@ impl<M: ActorCritic> Ppo<M> {
             (META_LEARNING_RATE, self.learning_rate.to_string()),
             (META_VERSION, self.version.to_string()),
         ];
+        for (key, value) in extra {
+            file.metadata.insert(key.clone(), value.clone());
+        }
         for (key, value) in meta {
             file.metadata.insert(key.into(), value);
         }
@@ -695,8 +706,10 @@ impl<M: ActorCritic> Ppo<M> {
 
     /// Restores a checkpoint written by [`save_checkpoint`](Self::save_checkpoint)
     /// into this learner (same network shape and layout). The PPO config
-    /// stays the one this learner was built with. All or nothing.
-    pub fn load_checkpoint(&mut self, path: &Path) -> Result<(), PpoError> {
+    /// stays the one this learner was built with. All or nothing. Returns
+    /// the file's metadata (with what
+    /// [`save_checkpoint_with`](Self::save_checkpoint_with) added).
+    pub fn load_checkpoint(&mut self, path: &Path) -> Result<BTreeMap<String, String>, PpoError> {
         let file = TensorFile::read(path)?;
         let bad = |reason: String| PpoError::Checkpoint { path: path.into(), reason };
         let format = file.require_meta(path, lpnav_model::weights::META_FORMAT)?;
@@ -728,7 +741,7 @@ impl<M: ActorCritic> Ppo<M> {
         self.optimizer.load_state_dict(&optimizer_state).map_err(in_file)?;
         self.learning_rate = learning_rate;
         self.version = version;
-        Ok(())
+        Ok(file.metadata)
     }
 }
 

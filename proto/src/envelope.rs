@@ -20,7 +20,8 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 pub const MAGIC: [u8; 4] = *b"LPNV";
 /// Bumped whenever any message's encoding changes.
-pub const SCHEMA_VERSION: u16 = 1;
+/// 2: episode tracking score, curriculum updates.
+pub const SCHEMA_VERSION: u16 = 2;
 /// Largest message accepted (weights of the backbone are ~2 MB; a 24-step
 /// chunk of 256 envs is ~10 MB): generous, but bounded against garbage.
 pub const MAX_MESSAGE_BYTES: usize = 256 << 20;
@@ -41,10 +42,11 @@ pub enum MessageKind {
     Telemetry = 5,
     ActorHello = 6,
     NavGoal = 7,
+    Curriculum = 8,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 7] = [
+    pub const ALL: [MessageKind; 8] = [
         MessageKind::Trajectory,
         MessageKind::Demo,
         MessageKind::Weights,
@@ -52,6 +54,7 @@ impl MessageKind {
         MessageKind::Telemetry,
         MessageKind::ActorHello,
         MessageKind::NavGoal,
+        MessageKind::Curriculum,
     ];
     pub fn from_tag(tag: u8) -> Option<Self> {
         Self::ALL.into_iter().find(|k| *k as u8 == tag)
@@ -66,6 +69,7 @@ impl MessageKind {
             MessageKind::Telemetry => "telemetry",
             MessageKind::ActorHello => "actor_hello",
             MessageKind::NavGoal => "nav_goal",
+            MessageKind::Curriculum => "curriculum",
         }
     }
 }
@@ -197,6 +201,7 @@ pub enum AnyMessage {
     Telemetry(Box<crate::messages::Telemetry>),
     ActorHello(crate::messages::ActorHello),
     NavGoal(crate::messages::NavGoal),
+    Curriculum(crate::messages::CurriculumUpdate),
 }
 
 /// Decodes whatever kind the prefix names.
@@ -213,6 +218,7 @@ pub fn decode_any(bytes: &[u8]) -> Result<Envelope<AnyMessage>, DecodeError> {
         MessageKind::Telemetry => AnyMessage::Telemetry(Box::new(decode_body::<Telemetry>(kind, body, n)?)),
         MessageKind::ActorHello => AnyMessage::ActorHello(decode_body::<ActorHello>(kind, body, n)?),
         MessageKind::NavGoal => AnyMessage::NavGoal(decode_body::<NavGoal>(kind, body, n)?),
+        MessageKind::Curriculum => AnyMessage::Curriculum(decode_body::<CurriculumUpdate>(kind, body, n)?),
     };
     Ok(Envelope { header, message })
 }

@@ -6,6 +6,7 @@
 //! | `lpnav/<run>/traj/<actor>` | [`TrajectoryChunk`](crate::messages::TrajectoryChunk) |
 //! | `lpnav/<run>/demo/<actor>` | [`DemoChunk`](crate::messages::DemoChunk) |
 //! | `lpnav/<run>/weights/<policy>` | [`WeightsUpdate`](crate::messages::WeightsUpdate) (also a queryable for late joiners) |
+//! | `lpnav/<run>/curriculum/<policy>` | [`CurriculumUpdate`](crate::messages::CurriculumUpdate) (also a queryable for late joiners) |
 //! | `lpnav/<run>/stats/<actor>` | [`EpisodeStats`](crate::messages::EpisodeStats) |
 //! | `lpnav/<run>/hello/<actor>` | [`ActorHello`](crate::messages::ActorHello) |
 //! | `lpnav/<run>/alive/<actor>` | liveliness token of a live actor |
@@ -66,6 +67,10 @@ impl Keys {
     }
     pub fn weights(&self, policy: &str) -> String {
         self.key("weights", policy)
+    }
+    /// The learner's velocity-curriculum state for `policy`.
+    pub fn curriculum(&self, policy: &str) -> String {
+        self.key("curriculum", policy)
     }
     pub fn weights_all(&self) -> String {
         self.key("weights", "*")

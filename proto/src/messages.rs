@@ -214,6 +214,9 @@ pub struct EpisodeSummary {
     pub end: EpisodeEnd,
     /// Per-term reward sums, names as in the reward config.
     pub reward_terms: Vec<(String, f32)>,
+    /// Episode mean of the goal-velocity tracking kernel, in [0, 1]: what
+    /// the learner's velocity curriculum promotes on.
+    pub tracking_score: f32,
 }
 
 /// Episodes an actor finished since its last report.
@@ -236,11 +239,43 @@ impl WireMessage for EpisodeStats {
             for (_, v) in &e.reward_terms {
                 finite("episodes.reward_terms", index, *v)?;
             }
+            finite("episodes.tracking_score", index, e.tracking_score)?;
         }
         for (index, (_, v)) in self.curriculum.iter().enumerate() {
             finite("curriculum", index, *v)?;
         }
         Ok(())
+    }
+}
+
+/// The velocity curriculum's state, owned by the learner (one level for the
+/// whole population of envs, whichever actor runs them) and broadcast to
+/// every actor; late joiners fetch the latest with a query.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurriculumUpdate {
+    /// Learner iteration when this state was sent.
+    pub learner_version: u64,
+    /// Index into the configured speed levels.
+    pub level: u32,
+    /// Commanded-speed cap of that level, m/s.
+    pub v_max_mps: f32,
+    /// Episodes recorded at this level so far.
+    pub episodes_at_level: u64,
+    /// Moving average of the tracking score at this level.
+    pub score_average: f32,
+}
+
+impl WireMessage for CurriculumUpdate {
+    const KIND: MessageKind = MessageKind::Curriculum;
+    fn validate(&self) -> Result<(), ValidationError> {
+        finite("curriculum.v_max_mps", 0, self.v_max_mps)?;
+        if self.v_max_mps <= 0.0 {
+            return Err(ValidationError::Inconsistent {
+                field: "curriculum.v_max_mps",
+                reason: format!("speed cap {} m/s is not positive", self.v_max_mps),
+            });
+        }
+        finite("curriculum.score_average", 0, self.score_average)
     }
 }
 

@@ -110,7 +110,7 @@ proptest! {
         roundtrip(&EpisodeStats {
             actor_id: "a".into(), policy_version: 3, env_steps: steps,
             episodes: lens.iter().map(|&l| EpisodeSummary { length_steps: l, total_reward: l as f32 * 0.1, end: EpisodeEnd::TimeOut,
-                reward_terms: vec![("track_goal_velocity".into(), 1.5)] }).collect(),
+                reward_terms: vec![("track_goal_velocity".into(), 1.5)], tracking_score: 0.25 }).collect(),
             curriculum: vec![("v_max".into(), 1.5)],
         });
     }
@@ -124,6 +124,11 @@ proptest! {
     fn hello_and_goal_roundtrip(pid in any::<u32>(), x in -10f32..10.0, y in -10f32..10.0, v in 0f32..3.0) {
         roundtrip(&ActorHello { actor_id: "a".into(), host: "h".into(), pid, num_envs: 8, obs_layout: "x".into(), config_toml: "a = 1".into() });
         roundtrip(&NavGoal { goal_body: [x, y], speed: v, stamp_ns: 9 });
+    }
+
+    #[test]
+    fn curriculum_roundtrips(level in 0u32..8, v in 0.1f32..5.0, n in any::<u64>(), score in 0f32..1.0) {
+        roundtrip(&CurriculumUpdate { learner_version: n / 2, level, v_max_mps: v, episodes_at_level: n, score_average: score });
     }
 
     /// Arbitrary bytes never panic the decoder.
@@ -261,6 +266,7 @@ fn keys_are_built_in_one_place() {
     assert_eq!(k.traj("actor-0"), "lpnav/run-7/traj/actor-0");
     assert_eq!(k.traj_all(), "lpnav/run-7/traj/*");
     assert_eq!(k.weights("backbone"), "lpnav/run-7/weights/backbone");
+    assert_eq!(k.curriculum("backbone"), "lpnav/run-7/curriculum/backbone");
     assert_eq!(k.telemetry("actor-0.env3"), "lpnav/run-7/telemetry/actor-0.env3");
     assert_eq!(k.telemetry_all(), "lpnav/run-7/telemetry/**");
     assert_eq!(k.alive("a"), "lpnav/run-7/alive/a");
@@ -279,7 +285,18 @@ fn any_message_dispatches_by_kind() {
         other => panic!("{other:?}"),
     }
     assert_eq!(MessageKind::from_tag(MessageKind::Weights as u8), Some(MessageKind::Weights));
-    assert_eq!(envelope::MessageKind::ALL.len(), 7);
+    assert_eq!(envelope::MessageKind::ALL.len(), 8);
+    // Every tag maps back to its kind, and names are unique (MCAP channels).
+    for kind in envelope::MessageKind::ALL {
+        assert_eq!(MessageKind::from_tag(kind as u8), Some(kind));
+    }
+    let names: std::collections::BTreeSet<_> = envelope::MessageKind::ALL.iter().map(|k| k.name()).collect();
+    assert_eq!(names.len(), 8);
+    let c = CurriculumUpdate { learner_version: 4, level: 2, v_max_mps: 3.0, episodes_at_level: 10, score_average: 0.4 };
+    match decode_any(&encode(&header(), &c).unwrap()).unwrap().message {
+        AnyMessage::Curriculum(back) => assert_eq!(back, c),
+        other => panic!("{other:?}"),
+    }
 }
 
 /// Found by `cargo fuzz run envelope`: an EpisodeStats whose reward term was
@@ -297,8 +314,16 @@ fn fuzz_regression_nan_in_episode_stats() {
     let mut stats = EpisodeStats { actor_id: "a".into(), policy_version: 0, env_steps: 0, episodes: vec![], curriculum: vec![("v".into(), f32::NAN)] };
     assert!(encode(&header(), &stats).unwrap_err().to_string().contains("curriculum"));
     stats.curriculum.clear();
-    stats.episodes.push(EpisodeSummary { length_steps: 1, total_reward: 0.0, end: EpisodeEnd::Fall, reward_terms: vec![("x".into(), f32::INFINITY)] });
+    stats.episodes.push(EpisodeSummary { length_steps: 1, total_reward: 0.0, end: EpisodeEnd::Fall, reward_terms: vec![("x".into(), f32::INFINITY)], tracking_score: 0.5 });
     assert!(encode(&header(), &stats).unwrap_err().to_string().contains("reward_terms"));
+    stats.episodes[0].reward_terms.clear();
+    stats.episodes[0].tracking_score = f32::NAN;
+    assert!(encode(&header(), &stats).unwrap_err().to_string().contains("tracking_score"));
+    let mut c = CurriculumUpdate { learner_version: 1, level: 0, v_max_mps: 1.0, episodes_at_level: 3, score_average: f32::INFINITY };
+    assert!(encode(&header(), &c).unwrap_err().to_string().contains("score_average"));
+    c.score_average = 0.5;
+    c.v_max_mps = 0.0;
+    assert!(encode(&header(), &c).unwrap_err().to_string().contains("v_max_mps"));
     let mut t = telemetry(0.0);
     t.base_pos[1] = f32::NAN;
     assert!(encode(&header(), &t).unwrap_err().to_string().contains("base_pos"));

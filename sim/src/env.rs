@@ -129,9 +129,6 @@ pub struct FinishedEpisode {
     pub summary: EpisodeSummary,
     pub metrics: EpisodeResult,
     pub layout_seed: u64,
-    /// Mean goal-velocity tracking kernel over the episode, in [0, 1]
-    /// (drives the velocity curriculum).
-    pub tracking_score: f32,
 }
 
 /// One MuJoCo G1 env.
@@ -466,10 +463,12 @@ impl G1Env {
                         total_reward: self.sums.total(),
                         end,
                         reward_terms: self.sums.take(),
+                        // Mean goal-velocity tracking kernel over the
+                        // episode, in [0, 1] (drives the velocity curriculum).
+                        tracking_score: self.tracking_sum / self.steps.max(1) as f32,
                     },
                     metrics: self.metrics.finish(),
                     layout_seed: self.layout_seed,
-                    tracking_score: self.tracking_sum / self.steps.max(1) as f32,
                 });
                 self.reset()?;
             }
@@ -563,6 +562,10 @@ pub struct VecEnv {
     /// Episodes finished during the last step, with their env index.
     pub finished: Vec<(usize, FinishedEpisode)>,
     pub curriculum: VelocityCurriculum,
+    /// Promote the curriculum from this batch's own episodes (standalone
+    /// use). Off when a learner owns the curriculum and sends its state
+    /// ([`adopt_curriculum`](Self::adopt_curriculum)).
+    pub local_curriculum: bool,
 }
 
 impl VecEnv {
@@ -580,6 +583,7 @@ impl VecEnv {
             timeouts: vec![false; n],
             finished: vec![],
             curriculum: VelocityCurriculum::new(cfg.nav.command.curriculum.clone())?,
+            local_curriculum: true,
         };
         let vmax = v.curriculum.v_max();
         for e in &mut v.envs {
@@ -612,7 +616,9 @@ impl VecEnv {
             self.dones[i] = info.done;
             self.timeouts[i] = info.timeout;
             if let Some(f) = env.take_finished() {
-                promoted |= self.curriculum.record_episode(f.tracking_score);
+                if self.local_curriculum {
+                    promoted |= self.curriculum.record_episode(f.summary.tracking_score);
+                }
                 self.finished.push((i, f));
             }
         }
@@ -623,6 +629,20 @@ impl VecEnv {
         }
         self.write_obs();
         Ok(())
+    }
+
+    /// Takes a curriculum state decided elsewhere (the learner's, or a
+    /// checkpoint's) and stops promoting locally: every env samples commands
+    /// under the new speed cap from its next command on. Returns whether the
+    /// cap changed. A state whose level the configured levels lack is refused
+    /// and nothing changes.
+    pub fn adopt_curriculum(&mut self, state: lpnav_nav::command::VelocityCurriculumState) -> Result<bool, EnvError> {
+        let before = self.curriculum.v_max();
+        self.curriculum = VelocityCurriculum::from_state(self.curriculum.config().clone(), state)?;
+        self.local_curriculum = false;
+        let v = self.curriculum.v_max();
+        self.envs.iter_mut().for_each(|e| e.set_max_speed(v));
+        Ok(v != before)
     }
 
     pub fn write_obs(&mut self) {

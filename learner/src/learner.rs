@@ -30,8 +30,9 @@ pub struct LearnerConfig {
     pub iterations: u64,
     /// Write a checkpoint every N iterations (and always at the end).
     pub checkpoint_every: u64,
-    /// libtorch threads. 1 by default: `lpnav train` runs actors beside the
-    /// learner, and a 2-thread update slowed 5x when another process held a core.
+    /// libtorch threads; 0 = automatic ([`auto_learner_threads`]). A 2-thread
+    /// update slowed 5x here when another process held one of the two
+    /// cores, so free-running actors on the learner's machine get theirs.
     pub torch_threads: usize,
     /// `cpu` or `cuda` (`cuda:N`).
     pub device: String,
@@ -54,7 +55,7 @@ impl Default for LearnerConfig {
             max_policy_lag: 4,
             iterations: 0,
             checkpoint_every: 25,
-            torch_threads: 1,
+            torch_threads: 0,
             device: "cpu".into(),
             seed: 0,
             policy: "backbone".into(),
@@ -114,6 +115,24 @@ fn restore_curriculum(
     };
     let state: VelocityCurriculumState = serde_json::from_str(json).map_err(|e| bad(format!("`{json}`: {e}")))?;
     VelocityCurriculum::from_state(cfg.clone(), state).map_err(|e| bad(e.to_string()))
+}
+
+/// The learner's libtorch threads when the config says 0 (automatic).
+/// On-policy actors (`wait_for_weights`) sit idle while the learner updates,
+/// so the update may take every core (measured on 2 cores: +27% end-to-end
+/// env-steps/s with one actor, +45% with two); free-running actors on the
+/// same machine keep one core each.
+pub fn auto_learner_threads(cores: usize, actors_on_this_machine: usize, actors_wait_for_weights: bool) -> usize {
+    if actors_wait_for_weights {
+        cores.max(1)
+    } else {
+        cores.saturating_sub(actors_on_this_machine).max(1)
+    }
+}
+
+/// Cores of this machine (1 if unknown).
+pub fn machine_cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
 /// Policy lag (learner version minus behaviour version) of every sample trained on.
@@ -185,7 +204,10 @@ pub fn run_learner(
     resume: bool,
     stop: &AtomicBool,
 ) -> Result<LearnerSummary, LearnerError> {
-    lpnav_model::runtime::set_threads(cfg.torch_threads)?;
+    // 0 here means nobody resolved it (`lpnav train` and `lpnav learner`
+    // do): a learner with the machine to itself.
+    let threads = if cfg.torch_threads == 0 { auto_learner_threads(machine_cores(), 0, true) } else { cfg.torch_threads };
+    lpnav_model::runtime::set_threads(threads)?;
     // Denormal ratios made a PPO update 3.4x slower here: flush them to zero.
     lpnav_model::runtime::enable_flush_to_zero();
     tch::manual_seed(cfg.seed as i64);
@@ -394,4 +416,18 @@ pub fn run_learner(
     bar.finish_and_clear();
     summary.wall_s = started.elapsed().as_secs_f64();
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::auto_learner_threads;
+
+    #[test]
+    fn automatic_threads_leave_free_running_actors_their_cores() {
+        assert_eq!(auto_learner_threads(2, 1, true), 2, "on-policy actors idle during the update");
+        assert_eq!(auto_learner_threads(2, 1, false), 1);
+        assert_eq!(auto_learner_threads(2, 2, false), 1, "never below one thread");
+        assert_eq!(auto_learner_threads(16, 4, false), 12);
+        assert_eq!(auto_learner_threads(0, 0, true), 1);
+    }
 }

@@ -16,11 +16,11 @@
 //! run_learner(&bus, &dir, &LearnerConfig::default(), &Default::default(), &Default::default(), &Default::default(), false, &stop)?;
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
-mod curves;
+pub mod curves;
 mod learner;
 mod rundir;
 
-pub use learner::{run_learner, LagHistogram, LearnerConfig, LearnerError, LearnerSummary};
+pub use learner::{auto_learner_threads, machine_cores, run_learner, LagHistogram, LearnerConfig, LearnerError, LearnerSummary};
 pub use rundir::RunDir;
 
 /// Redraws `curves.png` of a run from its `scalars.csv`.

@@ -12,12 +12,22 @@ use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
-    /// What to benchmark: `sim` (raw MuJoCo vs the training model) or
-    /// `deploy` (control-loop step time and telemetry latency).
+    /// What to benchmark: `sim` (raw MuJoCo vs the training model),
+    /// `deploy` (control-loop step time and telemetry latency) or `e2e`
+    /// (training env-steps/s with 1 and 2 actor processes).
     what: String,
-    /// Simulated seconds per measurement.
+    /// Simulated seconds per measurement (`sim`, `deploy`).
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
+    /// Training config of the `e2e` runs.
+    #[arg(long, default_value = "configs/train/smoke.toml")]
+    config: std::path::PathBuf,
+    /// PPO iterations per `e2e` run (the first `--warmup` are not timed).
+    #[arg(long, default_value_t = 30)]
+    iterations: u64,
+    /// Untimed leading iterations of each `e2e` run.
+    #[arg(long, default_value_t = 3)]
+    warmup: usize,
 }
 
 struct Row {
@@ -58,13 +68,29 @@ fn measure(name: &str, mut model: Model, seconds: f64) -> Result<Row> {
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
+    if args.what == "e2e" {
+        let scratch = tempfile::tempdir().context("creating a scratch directory")?;
+        let mut rows = vec![];
+        for actors in [1, 2] {
+            rows.push(crate::bench_e2e::run_row(&args.config, scratch.path(), actors, args.iterations, args.warmup)?);
+        }
+        println!(
+            "lpnav bench e2e: {} ({} iterations per run, first {} untimed), {} cores",
+            args.config.display(),
+            args.iterations,
+            args.warmup,
+            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0)
+        );
+        print!("{}", crate::bench_e2e::format_table(&rows));
+        return Ok(());
+    }
     if args.what == "deploy" {
         let steps = (args.seconds * 50.0).round().max(50.0) as usize;
         let rows = lpnav_deploy::bench::run_bench(steps, steps, 50.0)?;
         print!("{}", lpnav_deploy::bench::format_table(&rows));
         return Ok(());
     }
-    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim` or `lpnav bench deploy`", args.what);
+    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`, `lpnav bench deploy` or `lpnav bench e2e`", args.what);
     lpnav_mujoco::enable_timers();
     let cache = scene::default_cache_dir();
     let t = Instant::now();

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 pub mod bench;
+pub mod bench_e2e;
 pub mod demo;
 pub mod render;
 pub mod train;
@@ -23,7 +24,7 @@ enum Command {
     /// The G1 training model standing and stepping under PD control (a smoke
     /// check of MuJoCo, the model and the box pool; prints a timing summary).
     Demo(demo::DemoArgs),
-    /// Benchmarks that print a table (`sim`).
+    /// Benchmarks that print a table (`sim`, `deploy`, `e2e`).
     Bench(bench::BenchArgs),
     /// Print observation layouts (named terms with sizes and offsets).
     Describe {

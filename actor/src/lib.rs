@@ -233,7 +233,8 @@ pub fn run_actor(
         }
         let version = summary.weights_version;
         last_chunk_version = version;
-        let mut recorder = ChunkRecorder::new(actor_id, version, n, cfg.steps_per_chunk, dims);
+        // The critic row starts with the actor observation: send it once.
+        let mut recorder = ChunkRecorder::new(actor_id, version, n, cfg.steps_per_chunk, dims).with_critic_shared_prefix(od.min(cd))?;
         for _ in 0..cfg.steps_per_chunk {
             let t0 = Instant::now();
             let obs = envs.obs.clone();

@@ -45,7 +45,35 @@ struct Row {
     note: String,
 }
 
-fn raw_throughput(count: usize) -> Row {
+/// One throughput run: bytes and messages moved in `secs`.
+#[derive(Clone, Copy)]
+struct Throughput {
+    bytes: usize,
+    messages: usize,
+    secs: f64,
+}
+
+impl Throughput {
+    fn mib_per_s(&self) -> f64 {
+        self.bytes as f64 / MIB as f64 / self.secs
+    }
+    fn per_s(&self) -> f64 {
+        self.messages as f64 / self.secs
+    }
+}
+
+/// The run with the median MiB/s.
+fn median(mut runs: Vec<Throughput>) -> Throughput {
+    runs.sort_by(|a, b| a.mib_per_s().total_cmp(&b.mib_per_s()));
+    runs[runs.len() / 2]
+}
+
+fn spread(runs: &[Throughput]) -> String {
+    let (lo, hi) = runs.iter().fold((f64::INFINITY, 0f64), |(lo, hi), r| (lo.min(r.mib_per_s()), hi.max(r.mib_per_s())));
+    format!("{lo:.0}-{hi:.0}")
+}
+
+fn raw_throughput(count: usize) -> Throughput {
     let (hub, mut members) = hub_and_members("rawbench", 1);
     let receiver = members.pop().expect("member");
     let key = "lpnav/rawbench/traj/bench";
@@ -78,16 +106,15 @@ fn raw_throughput(count: usize) -> Row {
     let hub = sender.join().expect("sender");
     let _ = receiver.close();
     let _ = hub.close();
-    Row {
-        what: "raw Zenoh, 1 MiB payloads".into(),
-        value: format!("{:.0} MiB/s ({:.0} msg/s)", bytes as f64 / MIB as f64 / secs, count as f64 / secs),
-        note: format!("{count} messages, none lost"),
-    }
+    Throughput { bytes, messages: count, secs }
 }
 
 fn trajectory_chunk(seq: u64) -> TrajectoryChunk {
-    // 24 steps x 16 envs, obs 400, critic 260, 29 actions: ~1.1 MiB encoded.
-    let (t, n, o, c, a) = (24u32, 16u32, 400u32, 260u32, 29u32);
+    // The backbone's real widths: obs 289, critic 371 of which the first
+    // 289 repeat the obs and are not sent, 29 actions; 24 steps x 26 envs
+    // make ~1.1 MiB, beside the raw row's 1 MiB.
+    let (t, n, o, c, a) = (24u32, CHUNK_ENVS, 289u32, 371u32, 29u32);
+    let prefix = o;
     let fill = |shape: &[u32]| {
         let len: usize = shape.iter().map(|&d| d as usize).product();
         F32Array::new(shape.to_vec(), (0..len).map(|i| ((i as u64 + seq) % 1000) as f32 * 1e-3).collect())
@@ -97,8 +124,9 @@ fn trajectory_chunk(seq: u64) -> TrajectoryChunk {
         policy_version: seq,
         num_envs: n,
         num_steps: t,
+        critic_shared_prefix: prefix,
         obs: fill(&[t, n, o]),
-        critic_obs: fill(&[t, n, c]),
+        critic_obs: fill(&[t, n, c - prefix]),
         actions: fill(&[t, n, a]),
         log_probs: fill(&[t, n]),
         action_mean: fill(&[t, n, a]),
@@ -112,7 +140,11 @@ fn trajectory_chunk(seq: u64) -> TrajectoryChunk {
     }
 }
 
-fn typed_throughput(count: usize) -> Row {
+const CHUNK_ENVS: u32 = 26;
+/// Env steps in one [`trajectory_chunk`].
+const CHUNK_ENV_STEPS: usize = 24 * CHUNK_ENVS as usize;
+
+fn typed_throughput(count: usize) -> Throughput {
     let (hub, mut members) = hub_and_members("typedbench", 1);
     let receiver = members.pop().expect("member");
     let sub = receiver.subscribe::<TrajectoryChunk>(&receiver.keys().traj_all()).expect("sub");
@@ -137,22 +169,51 @@ fn typed_throughput(count: usize) -> Row {
     });
     for _ in 0..count {
         let env = sub.recv_timeout(Duration::from_secs(30)).expect("recv").expect("chunk lost");
-        assert_eq!(env.message.num_envs, 16);
+        assert_eq!(env.message.num_envs, CHUNK_ENVS);
     }
     let secs = start.elapsed().as_secs_f64();
     let hub = sender.join().expect("sender");
     let stats = sub.stats();
+    assert_eq!(stats.missing, 0, "typed chunks went missing");
     let _ = receiver.close();
     let _ = hub.close();
-    Row {
-        what: format!("typed envelope, TrajectoryChunk {:.2} MiB (encode+decode)", encoded_len as f64 / MIB as f64),
-        value: format!(
-            "{:.0} MiB/s ({:.0} chunks/s)",
-            (count * encoded_len) as f64 / MIB as f64 / secs,
-            count as f64 / secs
-        ),
-        note: format!("{count} chunks, missing seqs {}", stats.missing),
+    Throughput { bytes: count * encoded_len, messages: count, secs }
+}
+
+/// Raw and typed runs interleaved (`rounds` each), so machine noise (the
+/// raw row alone varied 0.8-2.0 GiB/s between runs here) hits both alike;
+/// the ratio is of the medians.
+fn ingest_rows(count: usize, rounds: usize) -> Vec<Row> {
+    let (mut raw, mut typed) = (vec![], vec![]);
+    for _ in 0..rounds {
+        raw.push(raw_throughput(count));
+        typed.push(typed_throughput(count));
     }
+    let encoded_len = typed[0].bytes / typed[0].messages;
+    let (spread_raw, spread_typed) = (spread(&raw), spread(&typed));
+    let (r, t) = (median(raw), median(typed));
+    vec![
+        Row {
+            what: "raw Zenoh, 1 MiB payloads".into(),
+            value: format!("{:.0} MiB/s ({:.0} msg/s)", r.mib_per_s(), r.per_s()),
+            note: format!("median of {rounds} interleaved runs ({spread_raw} MiB/s) x {count} messages, none lost"),
+        },
+        Row {
+            what: format!("typed envelope, TrajectoryChunk {:.2} MiB (encode+decode+validate)", encoded_len as f64 / MIB as f64),
+            value: format!(
+                "{:.0} MiB/s ({:.0} chunks/s = {:.0}k env-steps/s)",
+                t.mib_per_s(),
+                t.per_s(),
+                t.per_s() * CHUNK_ENV_STEPS as f64 / 1e3
+            ),
+            note: format!("median of {rounds} ({spread_typed} MiB/s) x {count} chunks, no missing seq"),
+        },
+        Row {
+            what: "typed / raw".into(),
+            value: format!("{:.2}", t.mib_per_s() / r.mib_per_s()),
+            note: "goal >= 0.8 of raw and >= 410k env-steps/s".into(),
+        },
+    ]
 }
 
 /// The envelope codec alone (no network), for the typed row's overhead.
@@ -306,7 +367,9 @@ fn main() {
     } else {
         (300, 40)
     };
-    let mut rows = vec![raw_throughput(messages), typed_throughput(messages), codec_only(messages)];
+    let ingest_rounds = if smoke { 1 } else { 5 };
+    let mut rows = ingest_rows(messages, ingest_rounds);
+    rows.push(codec_only(messages));
     rows.extend(broadcast_latency(64, 64 * 1024, rounds));
     rows.extend(broadcast_latency(8, 2 * MIB, rounds));
     rows.extend(broadcast_latency(64, 2 * MIB, rounds));

@@ -350,7 +350,7 @@ pub fn run_learner(
             let dims = lpnav_model::ActorCritic::dims(ppo.model());
             for c in &batch {
                 let obs = tch::Tensor::from_slice(&c.obs.data).reshape([-1, dims.obs as i64]).to_device(device);
-                let critic = tch::Tensor::from_slice(&c.critic_obs.data).reshape([-1, dims.critic_obs as i64]).to_device(device);
+                let critic = tch::Tensor::from_slice(&c.critic_rows()).reshape([-1, dims.critic_obs as i64]).to_device(device);
                 lpnav_model::ActorCritic::update_normalizers(ppo.model_mut(), &obs, &critic)?;
             }
         }

@@ -45,6 +45,7 @@ use lpnav_model::optim::{Adam, AdamConfig};
 use lpnav_model::policy::gaussian_kl;
 use lpnav_model::{ActorCritic, StateDict, TensorFile};
 use lpnav_proto::messages::TrajectoryChunk;
+use lpnav_proto::F32Array;
 use lpnav_proto::WireMessage;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -285,19 +286,23 @@ impl RolloutBatch {
         let gamma = config.gamma as f32;
 
         // Per-sample tensors: [T, N_c, D] per chunk, concatenated on dim 1.
-        let cat_steps = |width: usize, field: &dyn Fn(&TrajectoryChunk) -> &[f32]| -> Tensor {
+        // `data[i]` is chunk i's [T, N_i, width] values.
+        let cat_steps = |width: usize, data: Vec<&[f32]>| -> Tensor {
             let parts: Vec<Tensor> = chunks
                 .iter()
-                .map(|c| Tensor::from_slice(field(c)).reshape([num_steps as i64, c.num_envs as i64, width as i64]))
+                .zip(data)
+                .map(|(c, d)| Tensor::from_slice(d).reshape([num_steps as i64, c.num_envs as i64, width as i64]))
                 .collect();
             Tensor::cat(&parts, 1).reshape([(num_steps * num_envs) as i64, width as i64]).to_device(device)
         };
-        let obs = cat_steps(dims.obs, &|c| &c.obs.data);
-        let critic_obs = cat_steps(dims.critic_obs, &|c| &c.critic_obs.data);
-        let actions = cat_steps(dims.action, &|c| &c.actions.data);
-        let old_means = cat_steps(dims.action, &|c| &c.action_mean.data);
-        let old_log_probs = cat_steps(1, &|c| &c.log_probs.data).squeeze_dim(1);
-        let behaviour_values = cat_steps(1, &|c| &c.values.data).squeeze_dim(1);
+        let field = |f: fn(&TrajectoryChunk) -> &F32Array| chunks.iter().map(|c| &f(c).data[..]).collect::<Vec<_>>();
+        let critic_rows: Vec<_> = chunks.iter().map(TrajectoryChunk::critic_rows).collect();
+        let obs = cat_steps(dims.obs, field(|c| &c.obs));
+        let critic_obs = cat_steps(dims.critic_obs, critic_rows.iter().map(|r| &r[..]).collect());
+        let actions = cat_steps(dims.action, field(|c| &c.actions));
+        let old_means = cat_steps(dims.action, field(|c| &c.action_mean));
+        let old_log_probs = cat_steps(1, field(|c| &c.log_probs)).squeeze_dim(1);
+        let behaviour_values = cat_steps(1, field(|c| &c.values)).squeeze_dim(1);
         let std_parts: Vec<Tensor> = chunks
             .iter()
             .map(|c| {
@@ -569,7 +574,7 @@ impl<M: ActorCritic> Ppo<M> {
             let dims = self.model.dims();
             for chunk in chunks {
                 let obs = Tensor::from_slice(&chunk.obs.data).reshape([-1, dims.obs as i64]);
-                let critic_obs = Tensor::from_slice(&chunk.critic_obs.data).reshape([-1, dims.critic_obs as i64]);
+                let critic_obs = Tensor::from_slice(&chunk.critic_rows()).reshape([-1, dims.critic_obs as i64]);
                 self.model.update_normalizers(&obs, &critic_obs)?;
             }
         }

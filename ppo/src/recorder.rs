@@ -48,6 +48,8 @@ pub struct ChunkRecorder {
     num_envs: usize,
     num_steps: usize,
     dims: PolicyDims,
+    /// Leading critic columns equal to the observation's, not stored.
+    critic_shared_prefix: usize,
     steps: usize,
     obs: Vec<f32>,
     critic_obs: Vec<f32>,
@@ -71,6 +73,7 @@ impl ChunkRecorder {
             num_envs,
             num_steps,
             dims,
+            critic_shared_prefix: 0,
             steps: 0,
             obs: Vec::with_capacity(cap * dims.obs),
             critic_obs: Vec::with_capacity(cap * dims.critic_obs),
@@ -83,6 +86,23 @@ impl ChunkRecorder {
             timeouts: Vec::with_capacity(cap),
             timeout_critic_obs: Vec::new(),
         }
+    }
+
+    /// Declares that the first `prefix` columns of every critic row repeat
+    /// the observation's (the backbone's critic = actor observation +
+    /// privileged terms), so the chunk carries them once. Every recorded
+    /// row is checked: a mismatch is an error, never a silently wrong critic.
+    pub fn with_critic_shared_prefix(mut self, prefix: usize) -> Result<Self, PpoError> {
+        if prefix > self.dims.obs.min(self.dims.critic_obs) {
+            return Err(PpoError::Recorder(format!(
+                "critic prefix of {prefix} columns, but obs has {} and the critic {}",
+                self.dims.obs, self.dims.critic_obs
+            )));
+        }
+        self.critic_shared_prefix = prefix;
+        let cap = self.num_envs * self.num_steps;
+        self.critic_obs = Vec::with_capacity(cap * (self.dims.critic_obs - prefix));
+        Ok(self)
     }
 
     pub fn steps_recorded(&self) -> usize {
@@ -131,8 +151,21 @@ impl ChunkRecorder {
                 self.dims.action
             )));
         }
+        let (o, c, p) = (self.dims.obs, self.dims.critic_obs, self.critic_shared_prefix);
+        if p > 0 {
+            if let Some(env) = (0..n).find(|&e| obs[e * o..e * o + p] != critic_obs[e * c..e * c + p]) {
+                return Err(PpoError::Recorder(format!(
+                    "env {env}: the first {p} critic columns differ from the observation's (step {})",
+                    self.steps
+                )));
+            }
+            for e in 0..n {
+                self.critic_obs.extend_from_slice(&critic_obs[e * c + p..(e + 1) * c]);
+            }
+        } else {
+            self.critic_obs.extend_from_slice(critic_obs);
+        }
         self.obs.extend_from_slice(obs);
-        self.critic_obs.extend_from_slice(critic_obs);
         self.actions.extend(action);
         self.log_probs.extend(log_prob);
         self.action_mean.extend(mean);
@@ -160,8 +193,9 @@ impl ChunkRecorder {
             policy_version: self.policy_version,
             num_envs: n,
             num_steps: t,
+            critic_shared_prefix: self.critic_shared_prefix as u32,
             obs: F32Array::new(vec![t, n, o], self.obs),
-            critic_obs: F32Array::new(vec![t, n, c], self.critic_obs),
+            critic_obs: F32Array::new(vec![t, n, c - self.critic_shared_prefix as u32], self.critic_obs),
             actions: F32Array::new(vec![t, n, a], self.actions),
             log_probs: F32Array::new(vec![t, n], self.log_probs),
             action_mean: F32Array::new(vec![t, n, a], self.action_mean),

@@ -91,6 +91,7 @@ fn one_env_chunk(actor: &str, version: u64, rewards: [f32; 3], dones: [f32; 3], 
         policy_version: version,
         num_envs: 1,
         num_steps: 3,
+        critic_shared_prefix: 0,
         obs: F32Array::new(vec![3, 1, 1], vec![0.1, 0.2, 0.3]),
         critic_obs: F32Array::new(vec![3, 1, 1], vec![0.1, 0.2, 0.3]),
         actions: F32Array::new(vec![3, 1, 1], vec![0.0, 0.5, -0.5]),
@@ -273,9 +274,20 @@ fn small_backbone(seed: i64) -> BackboneActorCritic {
 
 /// A synthetic chunk for the backbone shapes with some dones and time-outs.
 fn backbone_chunk(net: &BackboneActorCritic, actor: &str, envs: usize, steps: usize, seed: i64) -> TrajectoryChunk {
+    backbone_chunks(net, actor, envs, steps, seed, &[0]).remove(0)
+}
+
+/// The same synthetic rollout recorded once per entry of `prefixes`, each
+/// recorder sending that many leading critic columns (equal to the
+/// observation's) only once. One rollout for all: other tests draw from
+/// libtorch's global generator concurrently.
+fn backbone_chunks(net: &BackboneActorCritic, actor: &str, envs: usize, steps: usize, seed: i64, prefixes: &[usize]) -> Vec<TrajectoryChunk> {
     tch::manual_seed(seed);
     let d = net.dims();
-    let mut recorder = ChunkRecorder::new(actor, 0, envs, steps, d);
+    let mut recorders: Vec<ChunkRecorder> = prefixes
+        .iter()
+        .map(|&p| ChunkRecorder::new(actor, 0, envs, steps, d).with_critic_shared_prefix(p).unwrap())
+        .collect();
     for t in 0..steps {
         let obs = Tensor::rand([envs as i64, d.obs as i64], (Kind::Float, Device::Cpu));
         let critic =
@@ -288,10 +300,53 @@ fn backbone_chunk(net: &BackboneActorCritic, actor: &str, envs: usize, steps: us
         let timeout_obs = vec![0.25; k * d.critic_obs];
         let outcome =
             StepOutcome { rewards: &rewards, dones: &dones, timeouts: &timeouts, timeout_critic_obs: &timeout_obs };
-        recorder.record(&values_of(&obs), &values_of(&critic), &act, &outcome).unwrap();
+        for r in &mut recorders {
+            r.record(&values_of(&obs), &values_of(&critic), &act, &outcome).unwrap();
+        }
     }
     let std = values_of(&net.action_std());
-    recorder.finish(&std, &vec![0.5; envs * d.critic_obs]).unwrap()
+    recorders.into_iter().map(|r| r.finish(&std, &vec![0.5; envs * d.critic_obs]).unwrap()).collect()
+}
+
+#[test]
+fn a_shared_critic_prefix_trains_exactly_like_whole_critic_rows() {
+    let _serial = serial();
+    let data_net = small_backbone(5);
+    let obs_dim = data_net.dims().obs;
+    let mut both = backbone_chunks(&data_net, "a", 4, 24, 1, &[0, obs_dim]);
+    let shared = [both.pop().unwrap()];
+    let whole = [both.pop().unwrap()];
+    assert_eq!(shared[0].critic_obs.shape, vec![24, 4, 82], "only the privileged columns travel");
+    assert!(shared[0].obs.data == whole[0].obs.data, "same observations");
+    let rows = shared[0].critic_rows();
+    if let Some(i) = rows.iter().zip(&whole[0].critic_obs.data).position(|(a, b)| a != b) {
+        panic!("critic rows differ first at {i} (row {}, column {}): {} vs {}", i / 371, i % 371, rows[i], whole[0].critic_obs.data[i]);
+    }
+    let train = |chunks: &[TrajectoryChunk]| {
+        let mut ppo = Ppo::new(small_backbone(0), PpoConfig::default()).unwrap();
+        let stats = ppo.train_on_chunks(chunks).unwrap().0;
+        (all_weights(&ppo), stats.value_loss)
+    };
+    let (a, b) = (train(&whole), train(&shared));
+    assert!(a.0 == b.0, "same data, same weights");
+    assert_eq!(a.1, b.1);
+}
+
+#[test]
+fn a_recorder_refuses_critic_rows_that_do_not_start_with_the_observation() {
+    // Draws from libtorch's global generator: serial, like every test here.
+    let _serial = serial();
+    let net = small_backbone(1);
+    let d = net.dims();
+    assert!(ChunkRecorder::new("a", 0, 2, 1, d).with_critic_shared_prefix(d.obs + 1).is_err());
+    let mut recorder = ChunkRecorder::new("a", 0, 2, 1, d).with_critic_shared_prefix(d.obs).unwrap();
+    let obs = Tensor::rand([2, d.obs as i64], (Kind::Float, Device::Cpu));
+    let critic = Tensor::rand([2, d.critic_obs as i64], (Kind::Float, Device::Cpu));
+    let act = net.act(&obs, &critic);
+    let zeros = vec![0.0; 2];
+    let outcome = StepOutcome { rewards: &zeros, dones: &zeros, timeouts: &zeros, timeout_critic_obs: &[] };
+    let err = recorder.record(&values_of(&obs), &values_of(&critic), &act, &outcome).unwrap_err().to_string();
+    assert!(err.contains("env 0") && err.contains("differ"), "{err}");
 }
 
 fn all_weights(ppo: &Ppo<BackboneActorCritic>) -> lpnav_model::StateDict {

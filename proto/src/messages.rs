@@ -24,9 +24,17 @@ pub struct TrajectoryChunk {
     pub policy_version: u64,
     pub num_envs: u32,
     pub num_steps: u32,
+    /// The first this-many columns of every critic row equal the first
+    /// columns of its actor-observation row and are not sent again:
+    /// `critic_obs` carries only the rest. The backbone's critic sees the
+    /// actor observation plus privileged terms, so this drops 289 of 371
+    /// critic floats per step (40% of a chunk). 0 = the whole row is sent.
+    pub critic_shared_prefix: u32,
     /// Actor observation, [T, N, obs_dim], raw (unnormalised).
     pub obs: F32Array,
-    /// Asymmetric critic observation, [T, N, critic_dim], raw.
+    /// Asymmetric critic observation after the shared prefix,
+    /// [T, N, critic_dim - critic_shared_prefix], raw;
+    /// [`critic_rows`](Self::critic_rows) gives whole rows.
     pub critic_obs: F32Array,
     /// Sampled actions, [T, N, act_dim].
     pub actions: F32Array,
@@ -52,10 +60,28 @@ pub struct TrajectoryChunk {
 }
 
 impl TrajectoryChunk {
-    /// Observation, critic and action widths implied by the shapes.
+    /// Observation, (whole) critic and action widths implied by the shapes.
     pub fn dims(&self) -> (usize, usize, usize) {
         let last = |a: &F32Array| a.shape.last().copied().unwrap_or(0) as usize;
-        (last(&self.obs), last(&self.critic_obs), last(&self.actions))
+        (last(&self.obs), self.critic_shared_prefix as usize + last(&self.critic_obs), last(&self.actions))
+    }
+
+    /// Whole critic rows, [T * N, critic_dim], with the shared prefix put
+    /// back from `obs` (borrowed as-is when nothing is shared).
+    pub fn critic_rows(&self) -> std::borrow::Cow<'_, [f32]> {
+        let prefix = self.critic_shared_prefix as usize;
+        if prefix == 0 {
+            return std::borrow::Cow::Borrowed(&self.critic_obs.data);
+        }
+        let (o, c, _) = self.dims();
+        let tail = c - prefix;
+        let rows = (self.num_steps * self.num_envs) as usize;
+        let mut out = Vec::with_capacity(rows * c);
+        for r in 0..rows {
+            out.extend_from_slice(&self.obs.data[r * o..r * o + prefix]);
+            out.extend_from_slice(&self.critic_obs.data[r * tail..(r + 1) * tail]);
+        }
+        std::borrow::Cow::Owned(out)
     }
 }
 
@@ -66,7 +92,13 @@ impl WireMessage for TrajectoryChunk {
         let (o, c, a) = self.dims();
         let (o, c, a) = (o as u32, c as u32, a as u32);
         self.obs.check_shape("obs", &[t, n, o])?;
-        self.critic_obs.check_shape("critic_obs", &[t, n, c])?;
+        if self.critic_shared_prefix > o {
+            return Err(ValidationError::Inconsistent {
+                field: "critic_shared_prefix",
+                reason: format!("{} shared columns but observation rows have {o}", self.critic_shared_prefix),
+            });
+        }
+        self.critic_obs.check_shape("critic_obs", &[t, n, c - self.critic_shared_prefix])?;
         self.actions.check_shape("actions", &[t, n, a])?;
         self.action_mean.check_shape("action_mean", &[t, n, a])?;
         self.action_std.check_shape("action_std", &[a])?;

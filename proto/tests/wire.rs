@@ -24,6 +24,7 @@ fn trajectory(t: u32, n: u32, o: u32, c: u32, a: u32, seed: f32) -> TrajectoryCh
         policy_version: 42,
         num_envs: n,
         num_steps: t,
+        critic_shared_prefix: 0,
         obs: arr(&[t, n, o], seed),
         critic_obs: arr(&[t, n, c], seed + 1.0),
         actions: arr(&[t, n, a], -seed),
@@ -88,6 +89,31 @@ proptest! {
     #[test]
     fn trajectory_roundtrips(t in 1u32..6, n in 1u32..5, o in 1u32..9, c in 1u32..9, a in 1u32..4, seed in -100f32..100.0) {
         roundtrip(&trajectory(t, n, o, c, a, seed));
+    }
+
+    /// A chunk that sends the critic's shared prefix once gives back the
+    /// same whole critic rows as one that sends everything.
+    #[test]
+    fn shared_critic_prefix_rebuilds_whole_rows(t in 1u32..5, n in 1u32..4, o in 1u32..7, extra in 0u32..5, p in 0u32..7, seed in -10f32..10.0) {
+        let p = p.min(o);
+        let c = o + extra;
+        let mut full = trajectory(t, n, o, c, 2, seed);
+        let rows = (t * n) as usize;
+        let (ou, cu, pu) = (o as usize, c as usize, p as usize);
+        for r in 0..rows {
+            for j in 0..pu {
+                full.critic_obs.data[r * cu + j] = full.obs.data[r * ou + j];
+            }
+        }
+        let mut shared = full.clone();
+        shared.critic_shared_prefix = p;
+        shared.critic_obs = F32Array::new(
+            vec![t, n, c - p],
+            (0..rows).flat_map(|r| full.critic_obs.data[r * cu + pu..(r + 1) * cu].to_vec()).collect(),
+        );
+        roundtrip(&shared);
+        prop_assert_eq!(shared.dims(), full.dims());
+        prop_assert_eq!(&shared.critic_rows()[..], &full.critic_obs.data[..]);
     }
 
     #[test]
@@ -251,6 +277,14 @@ fn weights_checksum_is_checked() {
         DecodeError::Invalid { source: ValidationError::Checksum { .. }, .. } => {}
         other => panic!("{other}"),
     }
+}
+
+#[test]
+fn a_shared_critic_prefix_wider_than_the_observation_is_refused() {
+    let mut chunk = trajectory(2, 2, 3, 5, 1, 0.5);
+    chunk.critic_shared_prefix = 4;
+    let err = encode(&header(), &chunk).unwrap_err().to_string();
+    assert!(err.contains("critic_shared_prefix"), "{err}");
 }
 
 #[test]

@@ -68,12 +68,14 @@ pub fn loopback_endpoint() -> String {
     format!("tcp/127.0.0.1:{}", l.local_addr().expect("addr").port())
 }
 
-/// Writes a small, fast training config for tests into `dir`.
+/// Writes a small, fast training config for tests into `dir`. One libtorch
+/// thread per learner: a test binary runs several learners at once, and a
+/// 2-thread update slowed 5x when another process held a core.
 pub fn small_config(dir: &std::path::Path, name: &str, extra: &str) -> std::path::PathBuf {
     let path = dir.join("train.toml");
     let text = format!(
         "[run]\nname = \"{name}\"\nruns_dir = \"{}\"\n\n[actor]\nnum_envs = 4\nsteps_per_chunk = 24\ntelemetry_every = 0\n\n\
-         [learner]\nprogress = false\ncheckpoint_every = 2\nbatch_timeout_s = 5.0\n\n[ppo]\nnum_mini_batches = 2\n\n{extra}",
+         [learner]\nprogress = false\ncheckpoint_every = 2\nbatch_timeout_s = 5.0\ntorch_threads = 1\n\n[ppo]\nnum_mini_batches = 2\n\n{extra}",
         dir.join("runs").display()
     );
     std::fs::write(&path, text).expect("write config");

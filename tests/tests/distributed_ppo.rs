@@ -121,21 +121,31 @@ fn resume_continues_at_the_same_iteration() {
     assert_eq!(its, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
 }
 
+/// A curriculum that promotes on every finished episode: a short run
+/// reaches its last level (2 of 3, 3 m/s).
+const EAGER_CURRICULUM: &str = "[env.nav.command.curriculum]\nlevels_mps = [1.0, 2.0, 3.0]\npromote_threshold = 0.0\n\
+                                min_episodes_per_level = 1\nema_horizon_episodes = 1\n";
+
+/// Learner (`iterations`, resuming or not) and one actor on a fresh
+/// loopback port; returns whether the learner succeeded, its output and the
+/// actor's (after SIGINT).
+fn learner_with_actor(cfg: &Path, iterations: u64, resume: bool) -> (bool, String, String) {
+    let ep = loopback_endpoint();
+    let l = learner(cfg, &ep, iterations, resume);
+    let a = actor(cfg, &ep, "actor-c");
+    let (ok, text) = output(l);
+    a.signal(libc::SIGINT);
+    let (_, actor_text) = output(a);
+    (ok, text, actor_text)
+}
+
 /// The learner owns the velocity curriculum: its state goes into every
 /// checkpoint, comes back on `--resume`, and reaches the actors.
 #[test]
 fn curriculum_state_survives_resume_and_reaches_the_actor() {
     let dir = tempfile::tempdir().unwrap();
-    // Promote on every finished episode: the first run reaches the last level.
-    let eager = "[env.nav.command.curriculum]\nlevels_mps = [1.0, 2.0, 3.0]\npromote_threshold = 0.0\n\
-                 min_episodes_per_level = 1\nema_horizon_episodes = 1\n";
-    let cfg = small_config(dir.path(), "curriculum", eager);
-    let ep = loopback_endpoint();
-    let l = learner(&cfg, &ep, 6, false);
-    let a = actor(&cfg, &ep, "actor-c");
-    let (ok, text) = output(l);
-    a.signal(libc::SIGINT);
-    let (_, actor_text) = output(a);
+    let cfg = small_config(dir.path(), "curriculum", EAGER_CURRICULUM);
+    let (ok, text, actor_text) = learner_with_actor(&cfg, 6, false);
     assert!(ok, "{text}");
     assert!(text.contains("curriculum      level 2 of 3 (v_max 3 m/s)"), "{text}");
     assert!(actor_text.contains("curriculum v_max 3 m/s"), "{actor_text}");
@@ -145,19 +155,14 @@ fn curriculum_state_survives_resume_and_reaches_the_actor() {
     // Resume with promotion out of reach (a perfect score): only the saved
     // state can put the run at the last level; a fresh curriculum would stay
     // at 1 m/s.
-    let strict = eager.replace("promote_threshold = 0.0", "promote_threshold = 1.0");
+    let strict = EAGER_CURRICULUM.replace("promote_threshold = 0.0", "promote_threshold = 1.0");
     let cfg = small_config(dir.path(), "curriculum", &strict);
-    let ep = loopback_endpoint();
-    let l = learner(&cfg, &ep, 8, true);
-    let a = actor(&cfg, &ep, "actor-c");
-    let (ok, text) = output(l);
-    a.signal(libc::SIGINT);
-    let (_, actor_text) = output(a);
+    let (ok, text, actor_text) = learner_with_actor(&cfg, 8, true);
     assert!(ok, "{text}");
     assert!(text.contains("2 iterations (6..8)"), "{text}");
     assert!(text.contains("curriculum      level 2 of 3 (v_max 3 m/s)"), "{text}");
     assert!(actor_text.contains("curriculum v_max 3 m/s"), "{actor_text}");
-    assert!(!actor_text.contains("0 updates, 0 refused)") , "the actor never adopted the learner's curriculum: {actor_text}");
+    assert!(!actor_text.contains("0 updates, 0 refused)"), "the actor never adopted the learner's curriculum: {actor_text}");
     let rows = scalars(&run);
     assert_eq!(rows.len(), 8);
     assert!(rows[6..].iter().all(|r| r[16] == 3.0), "resumed rows: {:?}", &rows[6..]);
@@ -168,19 +173,12 @@ fn curriculum_state_survives_resume_and_reaches_the_actor() {
 #[test]
 fn resume_refuses_a_curriculum_level_the_config_lacks() {
     let dir = tempfile::tempdir().unwrap();
-    let eager = "[env.nav.command.curriculum]\nlevels_mps = [1.0, 2.0, 3.0]\npromote_threshold = 0.0\n\
-                 min_episodes_per_level = 1\nema_horizon_episodes = 1\n";
-    let cfg = small_config(dir.path(), "curriculum-bad", eager);
-    let ep = loopback_endpoint();
-    let l = learner(&cfg, &ep, 4, false);
-    let a = actor(&cfg, &ep, "actor-c");
-    let (ok, text) = output(l);
-    a.signal(libc::SIGINT);
-    drop(a);
+    let cfg = small_config(dir.path(), "curriculum-bad", EAGER_CURRICULUM);
+    let (ok, text, _) = learner_with_actor(&cfg, 4, false);
     assert!(ok, "{text}");
     assert!(text.contains("level 2 of 3"), "{text}");
     // Same run, one level only: the saved level 2 does not exist.
-    let one_level = eager.replace("[1.0, 2.0, 3.0]", "[1.0]");
+    let one_level = EAGER_CURRICULUM.replace("[1.0, 2.0, 3.0]", "[1.0]");
     let cfg = small_config(dir.path(), "curriculum-bad", &one_level);
     let (ok, text) = output(learner(&cfg, &loopback_endpoint(), 6, true));
     assert!(!ok, "{text}");

@@ -25,13 +25,17 @@ written from that Rust code op for op where PyTorch offers the same op:
 
 Where it differs (stock PyTorch in place of lpnav's own code; see
 BENCHMARKS.md): torch.optim.Adam (its default single-tensor CPU path) and
-torch.nn.utils.clip_grad_norm_ instead of lpnav's in-place Adam and clip;
-optimizer.zero_grad() sets gradients to None (PyTorch's default) where lpnav
-zeroes them in place; torch.randperm shuffles instead of lpnav's SplitMix64
-Fisher-Yates; weights start from PyTorch's default initialisation, not tch's.
+torch.nn.utils.clip_grad_norm_ instead of lpnav's in-place Adam and clip
+(model/src/optim.rs; LPNAV_PY_OPTIM=lpnav runs a port of that instead, for
+comparison); optimizer.zero_grad() sets gradients to None (PyTorch's default)
+where lpnav zeroes them in place; torch.randperm shuffles instead of lpnav's
+SplitMix64 Fisher-Yates (another permutation, same cost class); the Adam
+update walks parameters in module order, lpnav in name order. Weights are
+initialised like tch's defaults, from PyTorch's generator (other draws).
 
 Usage: `.deps/pytorch-bench/venv/bin/python ppo/benches/ppo_update.py`
-(LPNAV_BENCH_REPS=n sets the timed updates per row, default 5). Prints a
+(LPNAV_BENCH_REPS=n sets the timed updates per row, default 5;
+LPNAV_PY_OPTIM=torch|lpnav picks the optimiser, default torch). Prints a
 markdown table and one tab-separated `ROW` line per row for the script.
 """
 
@@ -67,6 +71,22 @@ NUM_MINI_BATCHES = 4
 VALUE_LOSS_COEF = 1.0
 MAX_GRAD_NORM = 1.0
 VALUE_BATCH_ROWS = 16384
+
+
+def init_like_tch(module):
+    """tch 0.27's defaults (nn::linear, nn::conv2d): weights Kaiming-uniform
+    with the ReLU gain over fan-in (bound sqrt(6 / fan_in)); linear biases
+    uniform +-1/sqrt(fan_in), convolution biases 0. (PyTorch's own default
+    weight bound is 1/sqrt(fan_in).)"""
+    for m in module.modules():
+        if isinstance(m, (nn.Linear, nn.Conv2d)):
+            nn.init.kaiming_uniform_(m.weight, mode="fan_in", nonlinearity="relu")
+            if isinstance(m, nn.Conv2d):
+                nn.init.zeros_(m.bias)
+            else:
+                bound = 1.0 / math.sqrt(m.weight.shape[1])
+                nn.init.uniform_(m.bias, -bound, bound)
+    return module
 
 
 class ObsNormalizer:
@@ -318,11 +338,81 @@ def prepare_batch(net, chunks):
     return b
 
 
+class TorchOptim:
+    """Stock PyTorch: torch.optim.Adam (its default single-tensor CPU path),
+    zero_grad() setting gradients to None, clip_grad_norm_."""
+
+    def __init__(self, params):
+        self.params = params
+        self.adam = torch.optim.Adam(params, lr=LEARNING_RATE, betas=(0.9, 0.999), eps=1e-8)
+
+    def zero_grad(self):
+        self.adam.zero_grad()
+
+    def clip_grad_norm(self, max_norm):
+        return torch.nn.utils.clip_grad_norm_(self.params, max_norm).item()
+
+    def step(self, lr):
+        for group in self.adam.param_groups:
+            group["lr"] = lr
+        self.adam.step()
+
+
+class LpnavOptim:
+    """model/src/optim.rs op for op (LPNAV_PY_OPTIM=lpnav, for comparison
+    only): gradients zeroed in place, the same clip, the same temporaries."""
+
+    def __init__(self, params, beta1=0.9, beta2=0.999, eps=1e-8):
+        self.params, self.beta1, self.beta2, self.eps = params, beta1, beta2, eps
+        self.exp_avg = [torch.zeros_like(p, requires_grad=False) for p in params]
+        self.exp_avg_sq = [torch.zeros_like(p, requires_grad=False) for p in params]
+        self.steps = 0
+
+    def zero_grad(self):
+        for p in self.params:
+            if p.grad is not None:
+                p.grad.detach_().zero_()
+
+    @torch.no_grad()
+    def clip_grad_norm(self, max_norm):
+        norms = [p.grad.norm() for p in self.params if p.grad is not None]
+        if not norms:
+            return 0.0
+        total = torch.stack(norms).norm().item()
+        coef = max_norm / (total + 1e-6)
+        if math.isfinite(total) and coef < 1.0:
+            for p in self.params:
+                if p.grad is not None:
+                    p.grad.mul_(coef)
+        return total
+
+    @torch.no_grad()
+    def step(self, lr):
+        self.steps += 1
+        bias_correction1 = 1.0 - self.beta1 ** self.steps
+        bias_correction2_sqrt = math.sqrt(1.0 - self.beta2 ** self.steps)
+        step_size = lr / bias_correction1
+        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq):
+            g = p.grad
+            if g is None:
+                continue
+            m.lerp_(g, 1.0 - self.beta1)
+            v.lerp_(g.square(), 1.0 - self.beta2)
+            denom = v.sqrt()
+            denom.div_(bias_correction2_sqrt).add_(self.eps)
+            update = m / denom
+            update.mul_(step_size)
+            p.sub_(update)
+
+
 class Ppo:
     def __init__(self, net):
         self.net = net
-        self.params = list(net.parameters())
-        self.optimizer = torch.optim.Adam(self.params, lr=LEARNING_RATE, betas=(0.9, 0.999), eps=1e-8)
+        params = list(net.parameters())
+        kind = os.environ.get("LPNAV_PY_OPTIM", "torch")
+        if kind not in ("torch", "lpnav"):
+            sys.exit(f"LPNAV_PY_OPTIM={kind}: expected torch or lpnav")
+        self.optimizer = TorchOptim(params) if kind == "torch" else LpnavOptim(params)
         self.learning_rate = LEARNING_RATE
         self.generator = torch.Generator().manual_seed(0)
 
@@ -362,11 +452,9 @@ class Ppo:
 
                 self.optimizer.zero_grad()
                 loss.backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(self.params, MAX_GRAD_NORM).item()
+                grad_norm = self.optimizer.clip_grad_norm(MAX_GRAD_NORM)
                 if math.isfinite(grad_norm):
-                    for group in self.optimizer.param_groups:
-                        group["lr"] = self.learning_rate
-                    self.optimizer.step()
+                    self.optimizer.step(self.learning_rate)
                 else:
                     sums["skipped"] += 1
 
@@ -389,14 +477,14 @@ class Ppo:
 
 def mlp_row():
     torch.manual_seed(0)
-    net = MlpActorCritic()
+    net = init_like_tch(MlpActorCritic())
     ppo = Ppo(net)
     return ppo, prepare_batch(net, synthetic_chunks(net, None))
 
 
 def backbone_row():
     torch.manual_seed(0)
-    net = BackboneActorCritic()
+    net = init_like_tch(BackboneActorCritic())
     ppo = Ppo(net)
     return ppo, prepare_batch(net, synthetic_chunks(net, (net.proprio, net.ray_dim)))
 
@@ -423,7 +511,7 @@ def main():
             if rnd > 0:
                 times[i].append(seconds)  # round 0 warms up allocators and thread pools
 
-    print(f"PyTorch {torch.__version__} PPO update, batch {batch}, {NUM_EPOCHS} epochs x {NUM_MINI_BATCHES} "
+    print(f"PyTorch {torch.__version__} (optimiser: {os.environ.get('LPNAV_PY_OPTIM', 'torch')}) PPO update, batch {batch}, {NUM_EPOCHS} epochs x {NUM_MINI_BATCHES} "
           f"mini-batches, Adam, grad clip 1.0, f32 CPU, {reps} timed updates per row")
     print("(samples/s = batch x epochs / update wall time; median, with min-max over the timed updates)\n")
     print("| network | threads | PyTorch samples/s | update ms |")

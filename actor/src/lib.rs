@@ -115,7 +115,7 @@ fn adopt_curriculum(envs: &mut VecEnv, update: &CurriculumUpdate, summary: &mut 
         score_average: update.score_average,
     };
     match envs.adopt_curriculum(state) {
-        Ok(_) => summary.curriculum_updates += 1,
+        Ok(()) => summary.curriculum_updates += 1,
         Err(e) => {
             summary.rejected_curriculum += 1;
             eprintln!("actor {actor_id}: refusing curriculum level {} from the learner: {e}", update.level);

@@ -31,19 +31,22 @@ pub struct ScalarLog {
     pub rows: Vec<[f64; N_COLUMNS]>,
 }
 
+/// The complete rows of a `scalars.csv` (none if it cannot be read; rows of
+/// another width, e.g. from an older version, are skipped).
+pub fn read_rows(path: &Path) -> Vec<[f64; N_COLUMNS]> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    text.lines()
+        .skip(1)
+        .filter_map(|line| {
+            let vals: Vec<f64> = line.split(',').filter_map(|v| v.parse().ok()).collect();
+            <[f64; N_COLUMNS]>::try_from(vals).ok()
+        })
+        .collect()
+}
+
 impl ScalarLog {
     pub fn open(path: &Path, resume: bool) -> std::io::Result<Self> {
-        let mut rows = vec![];
-        if resume {
-            if let Ok(text) = std::fs::read_to_string(path) {
-                for line in text.lines().skip(1) {
-                    let vals: Vec<f64> = line.split(',').filter_map(|v| v.parse().ok()).collect();
-                    if let Ok(row) = <[f64; N_COLUMNS]>::try_from(vals) {
-                        rows.push(row);
-                    }
-                }
-            }
-        }
+        let rows = if resume { read_rows(path) } else { vec![] };
         let fresh = !resume || !path.exists();
         let mut file = std::fs::OpenOptions::new().create(true).append(resume).write(true).truncate(!resume).open(path)?;
         if fresh {

@@ -204,8 +204,8 @@ pub fn run_learner(
     resume: bool,
     stop: &AtomicBool,
 ) -> Result<LearnerSummary, LearnerError> {
-    // 0 here means nobody resolved it (`lpnav train` and `lpnav learner`
-    // do): a learner with the machine to itself.
+    // 0 unresolved: a learner with the machine to itself (`lpnav learner`);
+    // `lpnav train` resolves it first, knowing the actors it starts beside.
     let threads = if cfg.torch_threads == 0 { auto_learner_threads(machine_cores(), 0, true) } else { cfg.torch_threads };
     lpnav_model::runtime::set_threads(threads)?;
     // Denormal ratios made a PPO update 3.4x slower here: flush them to zero.
@@ -230,9 +230,13 @@ pub fn run_learner(
         curriculum = restore_curriculum(curriculum_cfg, &metadata, &path)?;
     }
     let checkpoint = |ppo: &Ppo<BackboneActorCritic>, curriculum: &VelocityCurriculum| -> Result<(), LearnerError> {
-        let state = serde_json::to_string(curriculum.state()).unwrap_or_default();
+        let path = dir.checkpoint(ppo.version());
+        let state = serde_json::to_string(curriculum.state()).map_err(|e| LearnerError::CurriculumState {
+            path: path.display().to_string(),
+            reason: format!("not serialisable: {e}"),
+        })?;
         let extra = BTreeMap::from([(META_CURRICULUM.to_string(), state)]);
-        ppo.save_checkpoint_with(&dir.checkpoint(ppo.version()), &extra)?;
+        ppo.save_checkpoint_with(&path, &extra)?;
         Ok(())
     };
     summary.first_iteration = ppo.version();
@@ -337,7 +341,7 @@ pub fn run_learner(
             summary.env_steps += n;
             env_steps_window += n;
         }
-        let (upd, _) = match ppo.train_on_chunks(&batch) {
+        let (upd, assembled) = match ppo.train_on_chunks(&batch) {
             Ok(r) => r,
             Err(e) => {
                 // A malformed batch (NaN, wrong shapes, wrong chunk length)
@@ -347,12 +351,9 @@ pub fn run_learner(
             }
         };
         if normalize_after {
-            let dims = lpnav_model::ActorCritic::dims(ppo.model());
-            for c in &batch {
-                let obs = tch::Tensor::from_slice(&c.obs.data).reshape([-1, dims.obs as i64]).to_device(device);
-                let critic = tch::Tensor::from_slice(&c.critic_rows()).reshape([-1, dims.critic_obs as i64]).to_device(device);
-                lpnav_model::ActorCritic::update_normalizers(ppo.model_mut(), &obs, &critic)?;
-            }
+            // The assembled batch already holds the raw observations (whole
+            // critic rows) on the device: fold them in as they are.
+            lpnav_model::ActorCritic::update_normalizers(ppo.model_mut(), &assembled.obs, &assembled.critic_obs)?;
         }
         weights.send(&ppo.model().to_weights_update(&cfg.policy, ppo.version())?)?;
         // Every iteration, promoted or not: small, and it keeps each actor's

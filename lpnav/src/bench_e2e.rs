@@ -27,10 +27,8 @@ impl E2eRow {
     }
 }
 
-/// Columns `iteration, env_steps, wall_s, ..., mean_policy_lag` of a run.
-fn read_scalars(run_dir: &Path) -> Vec<Vec<f64>> {
-    let text = std::fs::read_to_string(run_dir.join("scalars.csv")).unwrap_or_default();
-    text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect()
+fn read_scalars(run_dir: &Path) -> Vec<[f64; lpnav_learner::curves::N_COLUMNS]> {
+    lpnav_learner::curves::read_rows(&run_dir.join("scalars.csv"))
 }
 
 fn column(name: &str) -> Result<usize> {

@@ -171,12 +171,6 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         file.learner.device = d.clone();
     }
     file.learner.progress = file.learner.progress && std::io::IsTerminal::is_terminal(&std::io::stderr());
-    if file.learner.torch_threads == 0 {
-        // Standalone: actors, if any share this machine, were started by
-        // hand; `lpnav train` resolves this knowing its actors.
-        file.learner.torch_threads =
-            lpnav_learner::auto_learner_threads(lpnav_learner::machine_cores(), 0, file.actor.wait_for_weights);
-    }
     let dir = RunDir::create(&args.run_dir.clone().unwrap_or_else(|| file.run.runs_dir.join(&file.run.name)))
         .context("creating the run directory")?;
     std::fs::write(dir.config(), file.to_toml()?).context("writing the resolved config")?;

@@ -76,7 +76,8 @@ impl ChunkRecorder {
             critic_shared_prefix: 0,
             steps: 0,
             obs: Vec::with_capacity(cap * dims.obs),
-            critic_obs: Vec::with_capacity(cap * dims.critic_obs),
+            // Sized on the first step, when the shared prefix is known.
+            critic_obs: Vec::new(),
             actions: Vec::with_capacity(cap * dims.action),
             log_probs: Vec::with_capacity(cap),
             action_mean: Vec::with_capacity(cap * dims.action),
@@ -100,8 +101,6 @@ impl ChunkRecorder {
             )));
         }
         self.critic_shared_prefix = prefix;
-        let cap = self.num_envs * self.num_steps;
-        self.critic_obs = Vec::with_capacity(cap * (self.dims.critic_obs - prefix));
         Ok(self)
     }
 
@@ -152,6 +151,9 @@ impl ChunkRecorder {
             )));
         }
         let (o, c, p) = (self.dims.obs, self.dims.critic_obs, self.critic_shared_prefix);
+        if self.steps == 0 {
+            self.critic_obs.reserve_exact(self.num_steps * n * (c - p));
+        }
         if p > 0 {
             if let Some(env) = (0..n).find(|&e| obs[e * o..e * o + p] != critic_obs[e * c..e * c + p]) {
                 return Err(PpoError::Recorder(format!(

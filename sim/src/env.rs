@@ -585,10 +585,7 @@ impl VecEnv {
             curriculum: VelocityCurriculum::new(cfg.nav.command.curriculum.clone())?,
             local_curriculum: true,
         };
-        let vmax = v.curriculum.v_max();
-        for e in &mut v.envs {
-            e.set_max_speed(vmax);
-        }
+        v.apply_speed_cap();
         v.write_obs();
         Ok(v)
     }
@@ -623,26 +620,27 @@ impl VecEnv {
             }
         }
         if promoted {
-            // New speed cap from the next command sample on, for every env.
-            let v = self.curriculum.v_max();
-            self.envs.iter_mut().for_each(|e| e.set_max_speed(v));
+            self.apply_speed_cap();
         }
         self.write_obs();
         Ok(())
     }
 
     /// Takes a curriculum state decided elsewhere (the learner's, or a
-    /// checkpoint's) and stops promoting locally: every env samples commands
-    /// under the new speed cap from its next command on. Returns whether the
-    /// cap changed. A state whose level the configured levels lack is refused
-    /// and nothing changes.
-    pub fn adopt_curriculum(&mut self, state: lpnav_nav::command::VelocityCurriculumState) -> Result<bool, EnvError> {
-        let before = self.curriculum.v_max();
+    /// checkpoint's) and stops promoting locally. A state whose level the
+    /// configured levels lack is refused and nothing changes.
+    pub fn adopt_curriculum(&mut self, state: lpnav_nav::command::VelocityCurriculumState) -> Result<(), EnvError> {
         self.curriculum = VelocityCurriculum::from_state(self.curriculum.config().clone(), state)?;
         self.local_curriculum = false;
+        self.apply_speed_cap();
+        Ok(())
+    }
+
+    /// The curriculum's speed cap for every env, from its next command
+    /// sample on.
+    fn apply_speed_cap(&mut self) {
         let v = self.curriculum.v_max();
         self.envs.iter_mut().for_each(|e| e.set_max_speed(v));
-        Ok(v != before)
     }
 
     pub fn write_obs(&mut self) {

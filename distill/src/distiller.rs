@@ -311,12 +311,10 @@ impl Distiller {
         }
         self.adam.zero_grad();
         loss.backward();
-        let grad_norm = self.adam.clip_grad_norm(self.cfg.max_grad_norm);
+        let grad_norm = self.adam.clip_step_and_zero(self.cfg.max_grad_norm, self.cfg.learning_rate);
         if !grad_norm.is_finite() {
-            self.adam.zero_grad();
             return Err(DistillError::NonFinite { step, what: "gradient norm", detail: format!("{grad_norm}") });
         }
-        self.adam.step(self.cfg.learning_rate);
         self.step += 1;
         Ok(BcStats {
             step: self.step,

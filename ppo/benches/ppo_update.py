@@ -25,17 +25,18 @@ written from that Rust code op for op where PyTorch offers the same op:
 
 Where it differs (stock PyTorch in place of lpnav's own code; see
 BENCHMARKS.md): torch.optim.Adam (its default single-tensor CPU path) and
-torch.nn.utils.clip_grad_norm_ instead of lpnav's in-place Adam and clip
-(model/src/optim.rs; LPNAV_PY_OPTIM=lpnav runs a port of that instead, for
-comparison); optimizer.zero_grad() sets gradients to None (PyTorch's default)
-where lpnav zeroes them in place; torch.randperm shuffles instead of lpnav's
+torch.nn.utils.clip_grad_norm_ instead of lpnav's fused clip + Adam + zero
+pass (model/src/optim.rs; LPNAV_PY_OPTIM=fused runs torch.optim.Adam with
+fused=True, PyTorch's own fused CPU kernel, for comparison);
+optimizer.zero_grad() sets gradients to None (PyTorch's default) where
+lpnav's step leaves them at zero; torch.randperm shuffles instead of lpnav's
 SplitMix64 Fisher-Yates (another permutation, same cost class); the Adam
 update walks parameters in module order, lpnav in name order. Weights are
 initialised like tch's defaults, from PyTorch's generator (other draws).
 
 Usage: `.deps/pytorch-bench/venv/bin/python ppo/benches/ppo_update.py`
 (LPNAV_BENCH_REPS=n sets the timed updates per row, default 5;
-LPNAV_PY_OPTIM=torch|lpnav picks the optimiser, default torch). Prints a
+LPNAV_PY_OPTIM=torch|fused picks the optimiser, default torch). Prints a
 markdown table and one tab-separated `ROW` line per row for the script.
 """
 
@@ -339,12 +340,13 @@ def prepare_batch(net, chunks):
 
 
 class TorchOptim:
-    """Stock PyTorch: torch.optim.Adam (its default single-tensor CPU path),
-    zero_grad() setting gradients to None, clip_grad_norm_."""
+    """Stock PyTorch: torch.optim.Adam (its default single-tensor CPU path,
+    or with fused=True its fused CPU kernel), zero_grad() setting gradients
+    to None, clip_grad_norm_."""
 
-    def __init__(self, params):
+    def __init__(self, params, fused):
         self.params = params
-        self.adam = torch.optim.Adam(params, lr=LEARNING_RATE, betas=(0.9, 0.999), eps=1e-8)
+        self.adam = torch.optim.Adam(params, lr=LEARNING_RATE, betas=(0.9, 0.999), eps=1e-8, fused=fused)
 
     def zero_grad(self):
         self.adam.zero_grad()
@@ -358,61 +360,14 @@ class TorchOptim:
         self.adam.step()
 
 
-class LpnavOptim:
-    """model/src/optim.rs op for op (LPNAV_PY_OPTIM=lpnav, for comparison
-    only): gradients zeroed in place, the same clip, the same temporaries."""
-
-    def __init__(self, params, beta1=0.9, beta2=0.999, eps=1e-8):
-        self.params, self.beta1, self.beta2, self.eps = params, beta1, beta2, eps
-        self.exp_avg = [torch.zeros_like(p, requires_grad=False) for p in params]
-        self.exp_avg_sq = [torch.zeros_like(p, requires_grad=False) for p in params]
-        self.steps = 0
-
-    def zero_grad(self):
-        for p in self.params:
-            if p.grad is not None:
-                p.grad.detach_().zero_()
-
-    @torch.no_grad()
-    def clip_grad_norm(self, max_norm):
-        norms = [p.grad.norm() for p in self.params if p.grad is not None]
-        if not norms:
-            return 0.0
-        total = torch.stack(norms).norm().item()
-        coef = max_norm / (total + 1e-6)
-        if math.isfinite(total) and coef < 1.0:
-            for p in self.params:
-                if p.grad is not None:
-                    p.grad.mul_(coef)
-        return total
-
-    @torch.no_grad()
-    def step(self, lr):
-        self.steps += 1
-        bias_correction1 = 1.0 - self.beta1 ** self.steps
-        bias_correction2_sqrt = math.sqrt(1.0 - self.beta2 ** self.steps)
-        step_size = lr / bias_correction1
-        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq):
-            g = p.grad
-            if g is None:
-                continue
-            m.lerp_(g, 1.0 - self.beta1)
-            v.lerp_(g.square(), 1.0 - self.beta2)
-            denom = v.sqrt()
-            denom.div_(bias_correction2_sqrt).add_(self.eps)
-            update = m / denom
-            update.mul_(step_size)
-            p.sub_(update)
-
-
 class Ppo:
     def __init__(self, net):
         self.net = net
         params = list(net.parameters())
         kind = os.environ.get("LPNAV_PY_OPTIM", "torch")
-        if kind not in ("torch", "lpnav"):
-            sys.exit(f"LPNAV_PY_OPTIM={kind}: expected torch or lpnav")
-        self.optimizer = TorchOptim(params) if kind == "torch" else LpnavOptim(params)
+        if kind not in ("torch", "fused"):
+            sys.exit(f"LPNAV_PY_OPTIM={kind}: expected torch or fused")
+        self.optimizer = TorchOptim(params, fused=kind == "fused")
         self.learning_rate = LEARNING_RATE
         self.generator = torch.Generator().manual_seed(0)
 

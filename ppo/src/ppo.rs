@@ -597,6 +597,9 @@ impl<M: ActorCritic> Ppo<M> {
         let mini_batch = batch_size.div_ceil(config.num_mini_batches).max(1);
         let device = self.model.device();
         let mut sums = StatSums::default();
+        // Each step leaves the gradients at zero for the next; this clears
+        // any a caller's own backward pass left behind.
+        self.optimizer.zero_grad();
 
         for epoch in 0..config.num_epochs {
             let order = shuffled_indices(batch_size, mix_seed(config.seed, self.version, epoch as u64));
@@ -625,12 +628,9 @@ impl<M: ActorCritic> Ppo<M> {
                 let entropy = eval.entropy.mean(Kind::Float);
                 let loss = &policy_loss + &value_loss * config.value_loss_coef - &entropy * config.entropy_coef;
 
-                self.optimizer.zero_grad();
                 loss.backward();
-                let grad_norm = self.optimizer.clip_grad_norm(config.max_grad_norm);
-                if grad_norm.is_finite() {
-                    self.optimizer.step(self.learning_rate);
-                } else {
+                let grad_norm = self.optimizer.clip_step_and_zero(config.max_grad_norm, self.learning_rate);
+                if !grad_norm.is_finite() {
                     sums.skipped_steps += 1;
                 }
 

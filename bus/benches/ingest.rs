@@ -9,6 +9,10 @@
 //!    encode and decode included;
 //! 3. weights broadcast latency (header timestamp to decoded at the
 //!    subscriber) to 64 subscriber sessions, p50/p99, with a loss count.
+//!
+//! 1 and 2 run both with shared memory off in every session (TCP only, as
+//! between machines) and with lpnav's default same-host shared memory
+//! (lpnav_bus::shm); 3 runs with shared memory, and once more TCP only.
 use lpnav_bus::{free_loopback_endpoint, Bus, BusConfig};
 use lpnav_proto::envelope::now_ns;
 use lpnav_proto::messages::{NamedTensor, TrajectoryChunk, WeightsUpdate};
@@ -25,9 +29,12 @@ fn quick() -> bool {
 
 /// Hub listening on a free loopback port; members connect to it only (no
 /// gossip, so 64 members do not build a 64x64 mesh).
-fn hub_and_members(run: &str, members: usize) -> (Bus, Vec<Bus>) {
+fn hub_and_members(run: &str, members: usize, transport: Transport) -> (Bus, Vec<Bus>) {
     let endpoint = free_loopback_endpoint().expect("free port");
-    let no_gossip = |c: BusConfig| c.with_zenoh("scouting/gossip/enabled", false.into());
+    let shm = transport == Transport::SharedMemory;
+    let no_gossip = |c: BusConfig| {
+        c.with_zenoh("scouting/gossip/enabled", false.into()).with_zenoh("transport/shared_memory/enabled", shm.into())
+    };
     let hub = Bus::open(&no_gossip(BusConfig::loopback(run, &[endpoint.as_str()], &[]))).expect("open hub");
     let handles: Vec<_> = (0..members)
         .map(|i| {
@@ -37,6 +44,26 @@ fn hub_and_members(run: &str, members: usize) -> (Bus, Vec<Bus>) {
         .collect();
     let members = handles.into_iter().map(|h| h.join().expect("open thread")).collect();
     (hub, members)
+}
+
+/// How same-host sessions move large payloads.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Transport {
+    /// Shared memory off in every session: bytes through loopback TCP, as
+    /// between machines.
+    Network,
+    /// lpnav's default: large payloads written once into shared memory
+    /// (lpnav_bus::shm), TCP carries descriptors.
+    SharedMemory,
+}
+
+impl Transport {
+    fn label(self) -> &'static str {
+        match self {
+            Transport::Network => "TCP only",
+            Transport::SharedMemory => "shared memory",
+        }
+    }
 }
 
 struct Row {
@@ -73,8 +100,8 @@ fn spread(runs: &[Throughput]) -> String {
     format!("{lo:.0}-{hi:.0}")
 }
 
-fn raw_throughput(count: usize) -> Throughput {
-    let (hub, mut members) = hub_and_members("rawbench", 1);
+fn raw_throughput(count: usize, transport: Transport) -> Throughput {
+    let (hub, mut members) = hub_and_members("rawbench", 1, transport);
     let receiver = members.pop().expect("member");
     let key = "lpnav/rawbench/traj/bench";
     let sub = receiver.raw_subscriber(key).expect("sub");
@@ -93,7 +120,12 @@ fn raw_throughput(count: usize) -> Throughput {
     let start = Instant::now();
     let sender = std::thread::spawn(move || {
         for _ in 0..count {
-            publisher.send(payload.clone()).expect("send");
+            // The raw counterpart of what a typed publisher does with its
+            // bytes: straight to Zenoh, or written once into shared memory.
+            match transport {
+                Transport::Network => publisher.send(payload.clone()).expect("send"),
+                Transport::SharedMemory => publisher.send_large(payload.clone()).expect("send"),
+            }
         }
         hub
     });
@@ -144,8 +176,8 @@ const CHUNK_ENVS: u32 = 26;
 /// Env steps in one [`trajectory_chunk`].
 const CHUNK_ENV_STEPS: usize = 24 * CHUNK_ENVS as usize;
 
-fn typed_throughput(count: usize) -> Throughput {
-    let (hub, mut members) = hub_and_members("typedbench", 1);
+fn typed_throughput(count: usize, transport: Transport) -> Throughput {
+    let (hub, mut members) = hub_and_members("typedbench", 1, transport);
     let receiver = members.pop().expect("member");
     let sub = receiver.subscribe::<TrajectoryChunk>(&receiver.keys().traj_all()).expect("sub");
     let publisher = hub.publisher::<TrajectoryChunk>(&hub.keys().traj("bench")).expect("pub");
@@ -180,26 +212,34 @@ fn typed_throughput(count: usize) -> Throughput {
     Throughput { bytes: count * encoded_len, messages: count, secs }
 }
 
-/// Raw and typed runs interleaved (`rounds` each), so machine noise (the
-/// raw row alone varied 0.8-2.0 GiB/s between runs here) hits both alike;
-/// the ratio is of the medians.
+/// Raw and typed runs interleaved (`rounds` each, both transports), so
+/// machine noise (the raw row alone varied 0.8-2.0 GiB/s between runs here)
+/// hits all alike; each ratio is of the medians of one transport.
 fn ingest_rows(count: usize, rounds: usize) -> Vec<Row> {
-    let (mut raw, mut typed) = (vec![], vec![]);
+    let transports = [Transport::Network, Transport::SharedMemory];
+    let (mut raw, mut typed) = ([vec![], vec![]], [vec![], vec![]]);
     for _ in 0..rounds {
-        raw.push(raw_throughput(count));
-        typed.push(typed_throughput(count));
+        for (i, &transport) in transports.iter().enumerate() {
+            raw[i].push(raw_throughput(count, transport));
+            typed[i].push(typed_throughput(count, transport));
+        }
     }
-    let encoded_len = typed[0].bytes / typed[0].messages;
-    let (spread_raw, spread_typed) = (spread(&raw), spread(&typed));
-    let (r, t) = (median(raw), median(typed));
-    vec![
-        Row {
-            what: "raw Zenoh, 1 MiB payloads".into(),
+    let encoded_len = typed[0][0].bytes / typed[0][0].messages;
+    let mut rows = Vec::new();
+    for (i, transport) in transports.into_iter().enumerate() {
+        let (spread_raw, spread_typed) = (spread(&raw[i]), spread(&typed[i]));
+        let (r, t) = (median(raw[i].clone()), median(typed[i].clone()));
+        rows.push(Row {
+            what: format!("raw Zenoh, 1 MiB payloads, {}", transport.label()),
             value: format!("{:.0} MiB/s ({:.0} msg/s)", r.mib_per_s(), r.per_s()),
             note: format!("median of {rounds} interleaved runs ({spread_raw} MiB/s) x {count} messages, none lost"),
-        },
-        Row {
-            what: format!("typed envelope, TrajectoryChunk {:.2} MiB (encode+decode+validate)", encoded_len as f64 / MIB as f64),
+        });
+        rows.push(Row {
+            what: format!(
+                "typed envelope, TrajectoryChunk {:.2} MiB (encode+decode+validate), {}",
+                encoded_len as f64 / MIB as f64,
+                transport.label()
+            ),
             value: format!(
                 "{:.0} MiB/s ({:.0} chunks/s = {:.0}k env-steps/s)",
                 t.mib_per_s(),
@@ -207,13 +247,14 @@ fn ingest_rows(count: usize, rounds: usize) -> Vec<Row> {
                 t.per_s() * CHUNK_ENV_STEPS as f64 / 1e3
             ),
             note: format!("median of {rounds} ({spread_typed} MiB/s) x {count} chunks, no missing seq"),
-        },
-        Row {
-            what: "typed / raw".into(),
+        });
+        rows.push(Row {
+            what: format!("typed / raw, {}", transport.label()),
             value: format!("{:.2}", t.mib_per_s() / r.mib_per_s()),
             note: "goal >= 0.8 of raw and >= 410k env-steps/s".into(),
-        },
-    ]
+        });
+    }
+    rows
 }
 
 /// The envelope codec alone (no network), for the typed row's overhead.
@@ -254,8 +295,8 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[rank.min(sorted.len() - 1)]
 }
 
-fn broadcast_latency(subscribers: usize, bytes: usize, rounds: usize) -> Vec<Row> {
-    let (hub, members) = hub_and_members("wbench", subscribers);
+fn broadcast_latency(subscribers: usize, bytes: usize, rounds: usize, transport: Transport) -> Vec<Row> {
+    let (hub, members) = hub_and_members("wbench", subscribers, transport);
     let key = hub.keys().weights("backbone");
     let publisher = hub.publisher::<WeightsUpdate>(&key).expect("pub");
     let subs: Vec<_> = members.iter().map(|m| m.subscribe::<WeightsUpdate>(&key).expect("sub")).collect();
@@ -273,6 +314,16 @@ fn broadcast_latency(subscribers: usize, bytes: usize, rounds: usize) -> Vec<Row
             }
         }
     }
+    // Then one full-size message to everyone, untimed: the publisher creates
+    // its shared-memory pool on its first large message and each subscriber
+    // maps the segment on its first reception (once per process in
+    // training; the first broadcast's cost is reported separately).
+    let first_started = Instant::now();
+    publisher.send(&weights(bytes, 0)).expect("first full-size message");
+    for s in &subs {
+        s.recv_timeout(Duration::from_secs(10)).expect("recv").expect("first full-size message lost");
+    }
+    let first_ms = first_started.elapsed().as_secs_f64() * 1e3;
     std::thread::sleep(Duration::from_millis(200));
     for s in &subs {
         while s.try_recv().expect("drain").is_some() {}
@@ -333,7 +384,7 @@ fn broadcast_latency(subscribers: usize, bytes: usize, rounds: usize) -> Vec<Row
     drop(members);
     let _ = hub.close();
     vec![Row {
-        what: format!("weights broadcast {} to {subscribers} subscribers", human(bytes)),
+        what: format!("weights broadcast {} to {subscribers} subscribers, {}", human(bytes), transport.label()),
         value: format!(
             "p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
             percentile(&all, 50.0),
@@ -341,7 +392,8 @@ fn broadcast_latency(subscribers: usize, bytes: usize, rounds: usize) -> Vec<Row
             all.last().copied().unwrap_or(f64::NAN)
         ),
         note: format!(
-            "{rounds} rounds, {} deliveries, {lost} lost; all {subscribers} done in p50 {:.1} ms",
+            "{rounds} rounds, {} deliveries, {lost} lost; all {subscribers} done in p50 {:.1} ms; \
+             first full-size message (pool set-up, untimed above) {first_ms:.0} ms",
             all.len(),
             percentile(&round_ms, 50.0)
         ),
@@ -350,7 +402,7 @@ fn broadcast_latency(subscribers: usize, bytes: usize, rounds: usize) -> Vec<Row
 
 fn human(bytes: usize) -> String {
     if bytes >= MIB {
-        format!("{:.1} MiB", bytes as f64 / MIB as f64)
+        format!("{:.2} MiB", bytes as f64 / MIB as f64)
     } else {
         format!("{} KiB", bytes / 1024)
     }
@@ -370,9 +422,12 @@ fn main() {
     let ingest_rounds = if smoke { 1 } else { 5 };
     let mut rows = ingest_rows(messages, ingest_rounds);
     rows.push(codec_only(messages));
-    rows.extend(broadcast_latency(64, 64 * 1024, rounds));
-    rows.extend(broadcast_latency(8, 2 * MIB, rounds));
-    rows.extend(broadcast_latency(64, 2 * MIB, rounds));
+    // The backbone's real weights: actor 1.06 MiB + critic 1.20 MiB.
+    let backbone_weights = 2_370_000;
+    rows.extend(broadcast_latency(64, 64 * 1024, rounds, Transport::SharedMemory));
+    rows.extend(broadcast_latency(8, backbone_weights, rounds, Transport::SharedMemory));
+    rows.extend(broadcast_latency(64, backbone_weights, rounds, Transport::SharedMemory));
+    rows.extend(broadcast_latency(64, backbone_weights, rounds, Transport::Network));
     println!("\n| bus benchmark (loopback, {} cores) | result | notes |", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
     println!("|---|---|---|");
     for r in rows {

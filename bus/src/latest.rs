@@ -49,7 +49,7 @@ impl<M: WireMessage> LatestPublisher<M> {
     /// Broadcasts `message` and keeps it as the value served to late joiners.
     pub fn send(&self, message: &M) -> Result<u64, BusError> {
         let (seq, bytes) = self.publisher.encode(message)?;
-        let bytes = ZBytes::from(bytes);
+        let bytes = self.publisher.raw().payload(bytes);
         // Store first: a joiner that queries right after receiving nothing
         // must still find this value.
         *self.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(bytes.clone());

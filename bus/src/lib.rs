@@ -49,6 +49,7 @@ pub mod error;
 pub mod latest;
 pub mod liveliness;
 pub mod pubsub;
+pub mod shm;
 
 pub use config::{free_loopback_endpoint, BusConfig, Mode, LOCAL_HUB_ENDPOINT};
 pub use error::BusError;
@@ -58,14 +59,24 @@ pub use pubsub::{decode_error_class, Publisher, RawPublisher, RawSample, RawSubs
 
 use lpnav_proto::envelope::{Envelope, WireMessage};
 use lpnav_proto::keys::Keys;
+use shm::LargeMessagePool;
+use std::sync::Arc;
 use std::time::Duration;
 use zenoh::Wait;
+
+/// Zenoh's `transport/shared_memory/enabled` in `config` (its default,
+/// true, when unreadable).
+fn shared_memory_enabled(config: &zenoh::Config) -> bool {
+    config.get_json("transport/shared_memory/enabled").map(|v| v.trim() != "false").unwrap_or(true)
+}
 
 /// One process's Zenoh session plus the ids it stamps into headers.
 pub struct Bus {
     session: zenoh::Session,
     config: BusConfig,
     keys: Keys,
+    /// Shared by every publisher of the session.
+    large_messages: Arc<LargeMessagePool>,
 }
 
 impl Bus {
@@ -73,25 +84,34 @@ impl Bus {
     /// connections to peers that are not up yet continue in the background).
     pub fn open(config: &BusConfig) -> Result<Bus, BusError> {
         let zenoh_config = config.to_zenoh()?;
+        let shm = shared_memory_enabled(&zenoh_config);
         let session = zenoh::open(zenoh_config)
             .wait()
             .map_err(|e| BusError::Open { config: config.describe(), reason: e.to_string() })?;
-        Self::assemble(session, config)
+        Self::assemble(session, config, shm)
     }
 
     /// [`Bus::open`] for async code.
     pub async fn open_async(config: &BusConfig) -> Result<Bus, BusError> {
         let zenoh_config = config.to_zenoh()?;
+        let shm = shared_memory_enabled(&zenoh_config);
         let session = zenoh::open(zenoh_config)
             .await
             .map_err(|e| BusError::Open { config: config.describe(), reason: e.to_string() })?;
-        Self::assemble(session, config)
+        Self::assemble(session, config, shm)
     }
 
-    fn assemble(session: zenoh::Session, config: &BusConfig) -> Result<Bus, BusError> {
+    fn assemble(session: zenoh::Session, config: &BusConfig, shared_memory: bool) -> Result<Bus, BusError> {
         let keys = Keys::new(&config.run_id)
             .map_err(|e| BusError::InvalidConfig { field: "run_id", reason: e.to_string() })?;
-        Ok(Bus { session, config: config.clone(), keys })
+        let large_messages = Arc::new(LargeMessagePool::new(shared_memory));
+        Ok(Bus { session, config: config.clone(), keys, large_messages })
+    }
+
+    /// Whether large messages this session publishes go through shared
+    /// memory (Zenoh's `transport/shared_memory/enabled`, on by default).
+    pub fn shared_memory_enabled(&self) -> bool {
+        self.large_messages.enabled()
     }
 
     /// The keys of this bus's run (`lpnav/<run_id>/...`).
@@ -134,7 +154,7 @@ impl Bus {
     }
 
     pub fn raw_publisher(&self, key: &str) -> Result<RawPublisher, BusError> {
-        RawPublisher::declare(&self.session, key)
+        RawPublisher::declare(&self.session, key, Arc::clone(&self.large_messages))
     }
 
     /// Typed subscription with Zenoh's default queue (256 messages).

@@ -16,6 +16,7 @@
 //! it is full, Zenoh's receive thread for that link waits, TCP fills, and the
 //! publishers' `send` blocks. Nothing is lost; producers slow to the consumer.
 use crate::error::BusError;
+use crate::shm::LargeMessagePool;
 use lpnav_proto::envelope::{self, now_ns, Envelope, Header, WireMessage};
 use lpnav_proto::DecodeError;
 use std::collections::{BTreeMap, HashMap};
@@ -129,7 +130,7 @@ impl<M: WireMessage> Publisher<M> {
     /// Sends `message`; blocks while the network is congested. Returns its seq.
     pub fn send(&self, message: &M) -> Result<u64, BusError> {
         let (seq, bytes) = self.encode(message)?;
-        self.inner.send(bytes)?;
+        self.inner.send_large(bytes)?;
         Ok(seq)
     }
 
@@ -152,16 +153,17 @@ impl<M: WireMessage> Publisher<M> {
 pub struct RawPublisher {
     publisher: zenoh::pubsub::Publisher<'static>,
     key: String,
+    pool: Arc<LargeMessagePool>,
 }
 
 impl RawPublisher {
-    pub(crate) fn declare(session: &zenoh::Session, key: &str) -> Result<Self, BusError> {
+    pub(crate) fn declare(session: &zenoh::Session, key: &str, pool: Arc<LargeMessagePool>) -> Result<Self, BusError> {
         let publisher = session
             .declare_publisher(key.to_string())
             .congestion_control(zenoh::qos::CongestionControl::Block)
             .wait()
             .map_err(|e| BusError::Declare { what: "publisher", key: key.into(), reason: e.to_string() })?;
-        Ok(Self { publisher, key: key.into() })
+        Ok(Self { publisher, key: key.into(), pool })
     }
 
     pub fn key(&self) -> &str {
@@ -195,6 +197,19 @@ impl RawPublisher {
     /// Sends `bytes` as they are; blocks while the network is congested.
     pub fn send(&self, bytes: impl Into<ZBytes>) -> Result<(), BusError> {
         self.publisher.put(bytes).wait().map_err(|e| BusError::Put { key: self.key.clone(), reason: e.to_string() })
+    }
+
+    /// [`send`](Self::send), with a large message written once into shared
+    /// memory so same-host subscribers map it instead of receiving a copy
+    /// each (see [`crate::shm`]). What every typed publisher uses.
+    pub fn send_large(&self, bytes: Vec<u8>) -> Result<(), BusError> {
+        self.send(self.pool.payload(bytes))
+    }
+
+    /// `bytes` as the payload [`send_large`](Self::send_large) would send,
+    /// for callers that keep it (latest-value servers).
+    pub(crate) fn payload(&self, bytes: Vec<u8>) -> ZBytes {
+        self.pool.payload(bytes)
     }
 }
 

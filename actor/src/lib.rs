@@ -16,7 +16,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 use lpnav_bus::{Bus, BusError};
-use lpnav_model::{to_f32_vec as to_vec, ActorCritic, BackboneActorCritic, BackboneConfig, NamedState};
+use lpnav_model::{to_f32_vec as to_vec, ActorCritic, BackboneActorCritic, BackboneConfig, NamedState, WeightsPart};
 use lpnav_nav::command::VelocityCurriculumState;
 use lpnav_proto::messages::{ActorHello, CurriculumUpdate, EpisodeStats, EpisodeSummary, Telemetry, TrajectoryChunk, WeightsUpdate};
 use lpnav_ppo::{ChunkRecorder, StepOutcome};
@@ -177,7 +177,10 @@ pub fn run_actor(
             return Err(ActorError::NoWeights { policy: cfg.policy.clone(), seconds: cfg.weights_timeout_s });
         }
     };
-    summary.weights_version = policy.load_weights_update(&first)?;
+    // Which part the newest weights carried: with the policy only, this
+    // actor's critic is its initialisation, so it does not run it.
+    let (version, mut weights_part) = policy.load_weights_update_part(&first)?;
+    summary.weights_version = version;
     // The learner owns the curriculum (one level for every env of the run):
     // take its current state now, then follow its broadcasts.
     if let Some(c) = bus.fetch_latest::<CurriculumUpdate>(&keys.curriculum(&cfg.policy), Duration::from_millis(500))? {
@@ -214,9 +217,10 @@ pub fn run_actor(
             if w.message.version <= summary.weights_version {
                 continue;
             }
-            match policy.load_weights_update(&w.message) {
-                Ok(v) => {
+            match policy.load_weights_update_part(&w.message) {
+                Ok((v, part)) => {
                     summary.weights_version = v;
+                    weights_part = part;
                     summary.weights_updates += 1;
                 }
                 Err(e) => {
@@ -239,7 +243,10 @@ pub fn run_actor(
             let t0 = Instant::now();
             let obs = envs.obs.clone();
             let critic = envs.critic_obs.clone();
-            let act = policy.act(&tensor(&obs, n, od), &tensor(&critic, n, cd));
+            let act = match weights_part {
+                WeightsPart::Full => policy.act(&tensor(&obs, n, od), &tensor(&critic, n, cd)),
+                WeightsPart::Policy => policy.act_policy(&tensor(&obs, n, od)),
+            };
             envs.step(&to_vec(&act.action)?)?;
             timeout_critic.clear();
             for i in 0..n {

@@ -40,6 +40,11 @@ pub struct LearnerConfig {
     pub seed: u64,
     /// Name of the policy the weights are broadcast as.
     pub policy: String,
+    /// Broadcast the critic too. Off: actors get the policy only (half the
+    /// bytes; the learner recomputes every value with its own critic, so
+    /// the actors' values would only be diagnostics) and skip the critic's
+    /// forward pass. On: chunks carry the actors' behaviour values.
+    pub broadcast_critic: bool,
     /// Redraw `curves.png` every N iterations.
     pub plot_every: u64,
     /// Show a progress bar (off in tests and when stderr is not a terminal).
@@ -59,9 +64,20 @@ impl Default for LearnerConfig {
             device: "cpu".into(),
             seed: 0,
             policy: "backbone".into(),
+            broadcast_critic: false,
             plot_every: 5,
             progress: true,
         }
+    }
+}
+
+/// What the learner broadcasts: the policy, or everything with
+/// `broadcast_critic`.
+fn broadcast_weights(ppo: &Ppo<BackboneActorCritic>, cfg: &LearnerConfig) -> Result<WeightsUpdate, lpnav_model::ModelError> {
+    if cfg.broadcast_critic {
+        ppo.model().to_weights_update(&cfg.policy, ppo.version())
+    } else {
+        ppo.model().to_policy_update(&cfg.policy, ppo.version())
     }
 }
 
@@ -258,7 +274,7 @@ pub fn run_learner(
         .collect();
     let curriculum_pub = bus.latest_publisher::<CurriculumUpdate>(&keys.curriculum(&cfg.policy))?;
     curriculum_pub.send(&curriculum_update(&curriculum, ppo.version()))?;
-    weights.send(&ppo.model().to_weights_update(&cfg.policy, ppo.version())?)?;
+    weights.send(&broadcast_weights(&ppo, cfg)?)?;
 
     let bar = if cfg.progress { ProgressBar::new(cfg.iterations) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -355,7 +371,7 @@ pub fn run_learner(
             // critic rows) on the device: fold them in as they are.
             lpnav_model::ActorCritic::update_normalizers(ppo.model_mut(), &assembled.obs, &assembled.critic_obs)?;
         }
-        weights.send(&ppo.model().to_weights_update(&cfg.policy, ppo.version())?)?;
+        weights.send(&broadcast_weights(&ppo, cfg)?)?;
         // Every iteration, promoted or not: small, and it keeps each actor's
         // view (and the late-joiner queryable) current.
         curriculum_pub.send(&curriculum_update(&curriculum, ppo.version()))?;

@@ -48,4 +48,4 @@ pub use normalizer::{NormalizerConfig, ObsNormalizer};
 pub use planner::{PlannerConfig, PlannerGru, PlannerSequence, PlannerStep, PlannerVariant};
 pub use policy::{to_f32_vec, Act, ActorCritic, Evaluation, PolicyDims};
 pub use state::{HostData, HostTensor, StateDict};
-pub use weights::{NamedState, TensorFile, WeightsFileInfo};
+pub use weights::{NamedState, TensorFile, WeightsFileInfo, WeightsPart};

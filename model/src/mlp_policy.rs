@@ -133,6 +133,10 @@ impl ActorCritic for MlpActorCritic {
 }
 
 impl NamedState for MlpActorCritic {
+    /// The actor, its log-std and its normaliser; not the critic.
+    fn is_policy_tensor(&self, name: &str) -> bool {
+        crate::policy::is_actor_tensor(name)
+    }
     fn obs_layout(&self) -> &str {
         &self.config.obs_layout
     }

@@ -17,6 +17,12 @@ pub struct PolicyDims {
     pub action: usize,
 }
 
+/// Whether an actor-critic tensor belongs to the acting side: the
+/// `actor.*` variables and the `actor_obs_norm.*` statistics.
+pub fn is_actor_tensor(name: &str) -> bool {
+    name.starts_with("actor.") || name.starts_with("actor_obs_norm.")
+}
+
 /// What the actor process records per step (all without gradient).
 #[derive(Debug)]
 pub struct Act {
@@ -26,8 +32,8 @@ pub struct Act {
     pub log_prob: Tensor,
     /// Gaussian mean `[B, A]`.
     pub mean: Tensor,
-    /// Critic value `[B]`.
-    pub value: Tensor,
+    /// Critic value `[B]`; `None` from [`ActorCritic::act_policy`].
+    pub value: Option<Tensor>,
 }
 
 /// What PPO needs per mini-batch (with gradient).
@@ -95,13 +101,21 @@ pub trait ActorCritic: NamedState {
     /// Samples actions for a batch of envs, without gradient. The noise comes
     /// from libtorch's global generator (`tch::manual_seed`).
     fn act(&self, obs: &Tensor, critic_obs: &Tensor) -> Act {
+        let mut act = self.act_policy(obs);
+        act.value = Some(tch::no_grad(|| self.value(critic_obs)));
+        act
+    }
+
+    /// [`act`](Self::act) without the critic: for actors that receive the
+    /// policy only (the learner recomputes values with its own critic), so
+    /// they skip a forward pass their values would not be used for.
+    fn act_policy(&self, obs: &Tensor) -> Act {
         let _guard = tch::no_grad_guard();
         let mean = self.action_mean(obs);
         let log_std = self.log_std();
         let action = &mean + mean.randn_like() * log_std.exp();
         let log_prob = gaussian_log_prob(&action, &mean, &log_std);
-        let value = self.value(critic_obs);
-        Act { action, log_prob, mean, value }
+        Act { action, log_prob, mean, value: None }
     }
 
     /// The mean action, for deployment and evaluation.

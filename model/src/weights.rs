@@ -59,9 +59,37 @@ pub trait NamedState {
         Ok(WeightsUpdate::new(policy, version, self.obs_layout(), tensors))
     }
 
+    /// Whether tensor `name` is needed to act, as opposed to only to train
+    /// (an actor-critic's critic and its normaliser). Every tensor unless a
+    /// network says otherwise.
+    fn is_policy_tensor(&self, name: &str) -> bool {
+        let _ = name;
+        true
+    }
+
+    /// [`to_weights_update`](Self::to_weights_update) with only the
+    /// [policy tensors](Self::is_policy_tensor): what actors, the robot and
+    /// evaluation need. The learner broadcasts this (half the bytes of the
+    /// backbone's full weights) because it recomputes every value with its
+    /// own critic anyway.
+    fn to_policy_update(&self, policy: &str, version: u64) -> Result<WeightsUpdate, ModelError> {
+        let mut update = self.to_weights_update(policy, version)?;
+        update.tensors.retain(|t| self.is_policy_tensor(&t.name));
+        Ok(WeightsUpdate::new(policy, version, self.obs_layout(), update.tensors))
+    }
+
     /// Loads a wire update (checksum, finiteness, layout, names and shapes
-    /// checked); returns its version.
+    /// checked); returns its version. Takes a full update or a policy-only
+    /// one (see [`load_weights_update_part`](Self::load_weights_update_part)).
     fn load_weights_update(&mut self, update: &WeightsUpdate) -> Result<u64, ModelError> {
+        self.load_weights_update_part(update).map(|(version, _)| version)
+    }
+
+    /// [`load_weights_update`](Self::load_weights_update), also saying which
+    /// part the update carried. An update without any non-policy tensor is
+    /// policy-only: it replaces every policy tensor (all must be present)
+    /// and leaves the rest as they were. Anything else must be complete.
+    fn load_weights_update_part(&mut self, update: &WeightsUpdate) -> Result<(u64, WeightsPart), ModelError> {
         update.validate()?;
         check_layout(self.obs_layout(), &update.obs_layout)?;
         let mut dict = StateDict::new();
@@ -69,8 +97,18 @@ pub trait NamedState {
             let shape = t.value.shape.iter().map(|&d| d as usize).collect();
             dict.insert(t.name.clone(), HostTensor::f32(shape, t.value.data.clone()));
         }
+        let current = self.state_dict()?;
+        let has_rest = current.iter().any(|(name, _)| !self.is_policy_tensor(name));
+        let part = if has_rest && dict.iter().all(|(name, _)| self.is_policy_tensor(name)) {
+            for (name, tensor) in current.iter().filter(|(name, _)| !self.is_policy_tensor(name)) {
+                dict.insert(name.clone(), tensor.clone());
+            }
+            WeightsPart::Policy
+        } else {
+            WeightsPart::Full
+        };
         self.load_state_dict(&dict)?;
-        Ok(update.version)
+        Ok((update.version, part))
     }
 
     /// Writes a safetensors file (atomically) with the layout, policy,
@@ -99,6 +137,16 @@ pub trait NamedState {
             .map_err(|e| ModelError::InFile { path: path.into(), source: Box::new(e) })?;
         Ok(info)
     }
+}
+
+/// Which tensors a loaded [`WeightsUpdate`] carried.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightsPart {
+    /// Every tensor of the network.
+    Full,
+    /// Only the [policy tensors](NamedState::is_policy_tensor); the critic
+    /// kept what it had.
+    Policy,
 }
 
 fn check_layout(expected: &str, found: &str) -> Result<(), ModelError> {

@@ -4,7 +4,9 @@ use lpnav_model::state::HostTensor;
 use lpnav_model::{
     ActorCritic, BackboneActorCritic, BackboneConfig, MlpActorCritic, MlpActorCriticConfig, ModelError, NamedState,
     NormalizerConfig, ObsNormalizer, PlannerConfig, PlannerGru, PlannerVariant, RayEncoderConfig, RayGrid,
+    WeightsPart,
 };
+use lpnav_proto::messages::WeightsUpdate;
 use tch::{Device, Kind, Tensor};
 
 const LAYOUT: &str = "backbone_actor:v1:test|backbone_critic:v1:test";
@@ -105,12 +107,13 @@ fn backbone_has_the_configured_shapes_and_consistent_log_probs() {
     let act = net.act(&obs, &critic);
     assert_eq!(act.action.size(), [6, 29]);
     assert_eq!(act.log_prob.size(), [6]);
-    assert_eq!(act.value.size(), [6]);
+    let value = act.value.as_ref().expect("act runs the critic");
+    assert_eq!(value.size(), [6]);
     assert!(!act.action.requires_grad());
     let eval = net.evaluate(&obs, &critic, &act.action);
     assert!(eval.log_prob.requires_grad());
     assert!(eval.log_prob.allclose(&act.log_prob, 1e-5, 1e-4, false));
-    assert!(eval.value.allclose(&act.value, 1e-6, 1e-6, false));
+    assert!(eval.value.allclose(value, 1e-6, 1e-6, false));
     assert_eq!(eval.std.size(), [29]);
     // Every named part exists, actor and critic with their own encoders.
     let state = net.state_dict().unwrap();
@@ -203,6 +206,43 @@ fn weights_update_round_trip_gives_identical_outputs() {
     let mut other = backbone(2);
     other.load_weights_update(&back).unwrap();
     assert_same_outputs(&learner, &other);
+}
+
+#[test]
+fn policy_only_update_moves_the_actor_and_leaves_the_critic() {
+    let learner = trained_backbone();
+    let update = learner.to_policy_update("backbone", 9).unwrap();
+    assert!(update.tensors.iter().all(|t| t.name.starts_with("actor.") || t.name.starts_with("actor_obs_norm.")));
+    assert!(update.tensors.iter().any(|t| t.name == "actor.log_std"));
+    assert!(update.tensors.iter().any(|t| t.name == "actor_obs_norm.mean"));
+    let full = learner.to_weights_update("backbone", 9).unwrap();
+    let bytes = |u: &lpnav_proto::messages::WeightsUpdate| u.tensors.iter().map(|t| t.value.data.len()).sum::<usize>();
+    assert!(bytes(&update) * 2 < bytes(&full) + bytes(&full) / 4, "policy part {} of {} floats", bytes(&update), bytes(&full));
+
+    let mut actor = backbone(5);
+    let critic_before = actor.state_dict().unwrap();
+    let (version, part) = actor.load_weights_update_part(&update).unwrap();
+    assert_eq!((version, part), (9, WeightsPart::Policy));
+    let (obs, critic) = backbone_inputs(&learner, 7);
+    let (ma, mb) = tch::no_grad(|| (learner.action_mean(&obs), actor.action_mean(&obs)));
+    assert!(ma.equal(&mb), "the actor acts exactly as the learner's policy");
+    let after = actor.state_dict().unwrap();
+    for (name, tensor) in after.iter().filter(|(n, _)| n.starts_with("critic")) {
+        assert_eq!(Some(tensor), critic_before.get(name), "{name} untouched by a policy-only update");
+    }
+    let act = actor.act_policy(&obs);
+    assert!(act.value.is_none());
+    assert_eq!(act.action.size(), [7, 29]);
+    let _ = critic;
+
+    // A full update still loads as one.
+    assert_eq!(actor.load_weights_update_part(&full).unwrap(), (9, WeightsPart::Full));
+    // A policy-only update missing a policy tensor is refused, naming it.
+    let mut short = update.clone();
+    short.tensors.retain(|t| t.name != "actor.mean.bias");
+    let short = WeightsUpdate::new("backbone", 10, &short.obs_layout, short.tensors);
+    let err = actor.load_weights_update(&short).unwrap_err();
+    assert!(matches!(&err, ModelError::MissingTensor { name } if name == "actor.mean.bias"), "{err}");
 }
 
 #[test]

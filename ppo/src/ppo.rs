@@ -253,8 +253,6 @@ pub struct RolloutBatch {
     pub returns: Tensor,
     /// Learner version minus the chunk's policy version, per sample.
     pub policy_lag: Vec<u64>,
-    /// Behaviour values the actors recorded `[B]` (critic-drift diagnostics).
-    pub behaviour_values: Tensor,
 }
 
 impl RolloutBatch {
@@ -302,7 +300,6 @@ impl RolloutBatch {
         let actions = cat_steps(dims.action, field(|c| &c.actions));
         let old_means = cat_steps(dims.action, field(|c| &c.action_mean));
         let old_log_probs = cat_steps(1, field(|c| &c.log_probs)).squeeze_dim(1);
-        let behaviour_values = cat_steps(1, field(|c| &c.values)).squeeze_dim(1);
         let std_parts: Vec<Tensor> = chunks
             .iter()
             .map(|c| {
@@ -369,7 +366,6 @@ impl RolloutBatch {
             advantages: on_device(&advantages),
             returns: on_device(&returns),
             policy_lag,
-            behaviour_values,
         })
     }
 

@@ -139,11 +139,20 @@ impl ChunkRecorder {
         let action = to_f32_vec(&act.action)?;
         let log_prob = to_f32_vec(&act.log_prob)?;
         let mean = to_f32_vec(&act.mean)?;
-        let value = to_f32_vec(&act.value)?;
+        let value = act.value.as_ref().map(to_f32_vec).transpose()?;
+        // Values are recorded for every step of a chunk or for none.
+        if self.steps > 0 && value.is_some() != !self.values.is_empty() {
+            return Err(PpoError::Recorder(format!(
+                "step {}: critic values {} but earlier steps of the chunk {} them",
+                self.steps,
+                if value.is_some() { "given" } else { "missing" },
+                if value.is_some() { "lacked" } else { "had" }
+            )));
+        }
         if action.len() != n * self.dims.action
             || log_prob.len() != n
             || mean.len() != n * self.dims.action
-            || value.len() != n
+            || value.as_ref().is_some_and(|v| v.len() != n)
         {
             return Err(PpoError::Recorder(format!(
                 "act outputs do not cover {n} envs x {} actions",
@@ -171,7 +180,7 @@ impl ChunkRecorder {
         self.actions.extend(action);
         self.log_probs.extend(log_prob);
         self.action_mean.extend(mean);
-        self.values.extend(value);
+        self.values.extend(value.unwrap_or_default());
         self.rewards.extend_from_slice(outcome.rewards);
         self.dones.extend_from_slice(outcome.dones);
         self.timeouts.extend_from_slice(outcome.timeouts);
@@ -202,7 +211,7 @@ impl ChunkRecorder {
             log_probs: F32Array::new(vec![t, n], self.log_probs),
             action_mean: F32Array::new(vec![t, n, a], self.action_mean),
             action_std: F32Array::new(vec![a], action_std.to_vec()),
-            values: F32Array::new(vec![t, n], self.values),
+            values: if self.values.is_empty() { F32Array::zeros(&[0]) } else { F32Array::new(vec![t, n], self.values) },
             rewards: F32Array::new(vec![t, n], self.rewards),
             dones: F32Array::new(vec![t, n], self.dones),
             timeouts: F32Array::new(vec![t, n], self.timeouts),

@@ -1,12 +1,12 @@
 //! PPO pieces against hand-computed numbers, plus small real runs.
 use lpnav_model::state::HostTensor;
-use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig, MlpActorCritic, MlpActorCriticConfig, NamedState};
+use lpnav_model::{Act, ActorCritic, BackboneActorCritic, BackboneConfig, MlpActorCritic, MlpActorCriticConfig, NamedState};
 use lpnav_ppo::{
     adapt_learning_rate, bootstrap_timeouts, clipped_surrogate_loss, compute_gae, value_loss, ChunkRecorder,
     LrSchedule, Ppo, PpoConfig, PpoError, RolloutBatch, StepOutcome,
 };
 use lpnav_proto::messages::TrajectoryChunk;
-use lpnav_proto::F32Array;
+use lpnav_proto::{F32Array, WireMessage};
 use tch::{Device, Kind, Tensor};
 
 /// libtorch's generator is process-global and tests run on parallel
@@ -347,6 +347,62 @@ fn a_recorder_refuses_critic_rows_that_do_not_start_with_the_observation() {
     let outcome = StepOutcome { rewards: &zeros, dones: &zeros, timeouts: &zeros, timeout_critic_obs: &[] };
     let err = recorder.record(&values_of(&obs), &values_of(&critic), &act, &outcome).unwrap_err().to_string();
     assert!(err.contains("env 0") && err.contains("differ"), "{err}");
+}
+
+#[test]
+fn chunks_without_behaviour_values_train_exactly_like_chunks_with_them() {
+    // Policy-only actors do not run a critic: the learner recomputes every
+    // value, so the recorded ones must not matter.
+    let _serial = serial();
+    let net = small_backbone(3);
+    let d = net.dims();
+    let (envs, steps) = (3, 24);
+    let mut with = ChunkRecorder::new("a", 0, envs, steps, d);
+    let mut without = ChunkRecorder::new("a", 0, envs, steps, d);
+    for t in 0..steps {
+        let obs = Tensor::rand([envs as i64, d.obs as i64], (Kind::Float, Device::Cpu));
+        let critic = Tensor::rand([envs as i64, d.critic_obs as i64], (Kind::Float, Device::Cpu));
+        let act = net.act(&obs, &critic);
+        let policy_only = Act {
+            action: act.action.shallow_clone(),
+            log_prob: act.log_prob.shallow_clone(),
+            mean: act.mean.shallow_clone(),
+            value: None,
+        };
+        let rewards = values_of(&Tensor::randn([envs as i64], (Kind::Float, Device::Cpu)));
+        let dones: Vec<f32> = (0..envs).map(|n| ((t + n) % 5 == 4) as u8 as f32).collect();
+        let zeros = vec![0.0; envs];
+        let outcome = StepOutcome { rewards: &rewards, dones: &dones, timeouts: &zeros, timeout_critic_obs: &[] };
+        with.record(&values_of(&obs), &values_of(&critic), &act, &outcome).unwrap();
+        without.record(&values_of(&obs), &values_of(&critic), &policy_only, &outcome).unwrap();
+    }
+    let std = values_of(&net.action_std());
+    let last = vec![0.5; envs * d.critic_obs];
+    let (with, without) = (with.finish(&std, &last).unwrap(), without.finish(&std, &last).unwrap());
+    assert_eq!(with.values.shape, vec![steps as u32, envs as u32]);
+    assert_eq!(without.values.shape, vec![0], "no values recorded");
+    without.validate().expect("a chunk without values is valid");
+    let decoded = lpnav_proto::envelope::decode::<TrajectoryChunk>(
+        &lpnav_proto::envelope::encode(&lpnav_proto::Header::new("r", "a", 0), &without).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(decoded.message, without, "survives the wire");
+    let train = |chunk: &TrajectoryChunk| {
+        let mut ppo = Ppo::new(small_backbone(0), PpoConfig::default()).unwrap();
+        ppo.train_on_chunks(std::slice::from_ref(chunk)).unwrap();
+        all_weights(&ppo)
+    };
+    assert!(train(&with) == train(&without), "same data, same weights");
+
+    // One chunk is all with values or all without.
+    let mut mixed = ChunkRecorder::new("a", 0, envs, 2, d);
+    let obs = Tensor::rand([envs as i64, d.obs as i64], (Kind::Float, Device::Cpu));
+    let critic = Tensor::rand([envs as i64, d.critic_obs as i64], (Kind::Float, Device::Cpu));
+    let zeros = vec![0.0; envs];
+    let outcome = StepOutcome { rewards: &zeros, dones: &zeros, timeouts: &zeros, timeout_critic_obs: &[] };
+    mixed.record(&values_of(&obs), &values_of(&critic), &net.act_policy(&obs), &outcome).unwrap();
+    let err = mixed.record(&values_of(&obs), &values_of(&critic), &net.act(&obs, &critic), &outcome).unwrap_err();
+    assert!(err.to_string().contains("critic values given"), "{err}");
 }
 
 fn all_weights(ppo: &Ppo<BackboneActorCritic>) -> lpnav_model::StateDict {

@@ -44,7 +44,10 @@ pub struct TrajectoryChunk {
     pub action_mean: F32Array,
     /// Behaviour standard deviations, [act_dim] (state-independent).
     pub action_std: F32Array,
-    /// Behaviour critic values, [T, N].
+    /// Behaviour critic values, [T, N], or empty ([0]) when the actor acts
+    /// with policy-only weights (lpnav's default: the learner recomputes
+    /// values with its own critic, so actors do not run one). Diagnostics
+    /// only.
     pub values: F32Array,
     /// Total weighted reward, [T, N].
     pub rewards: F32Array,
@@ -102,9 +105,11 @@ impl WireMessage for TrajectoryChunk {
         self.actions.check_shape("actions", &[t, n, a])?;
         self.action_mean.check_shape("action_mean", &[t, n, a])?;
         self.action_std.check_shape("action_std", &[a])?;
+        if self.values.shape != [0] {
+            self.values.check_shape("values", &[t, n])?;
+        }
         for (name, arr) in [
             ("log_probs", &self.log_probs),
-            ("values", &self.values),
             ("rewards", &self.rewards),
             ("dones", &self.dones),
             ("timeouts", &self.timeouts),

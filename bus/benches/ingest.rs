@@ -422,12 +422,15 @@ fn main() {
     let ingest_rounds = if smoke { 1 } else { 5 };
     let mut rows = ingest_rows(messages, ingest_rounds);
     rows.push(codec_only(messages));
-    // The backbone's real weights: actor 1.06 MiB + critic 1.20 MiB.
-    let backbone_weights = 2_370_000;
+    // The backbone's real weights, measured from a checkpoint: the policy
+    // part the learner broadcasts (actor + its normaliser, 1.06 MiB) and
+    // everything (plus the critic, 2.26 MiB; `broadcast_critic = true`).
+    let (policy_weights, all_weights) = (1_110_000, 2_370_000);
     rows.extend(broadcast_latency(64, 64 * 1024, rounds, Transport::SharedMemory));
-    rows.extend(broadcast_latency(8, backbone_weights, rounds, Transport::SharedMemory));
-    rows.extend(broadcast_latency(64, backbone_weights, rounds, Transport::SharedMemory));
-    rows.extend(broadcast_latency(64, backbone_weights, rounds, Transport::Network));
+    rows.extend(broadcast_latency(64, policy_weights, rounds, Transport::SharedMemory));
+    rows.extend(broadcast_latency(8, all_weights, rounds, Transport::SharedMemory));
+    rows.extend(broadcast_latency(64, all_weights, rounds, Transport::SharedMemory));
+    rows.extend(broadcast_latency(64, policy_weights, rounds, Transport::Network));
     println!("\n| bus benchmark (loopback, {} cores) | result | notes |", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
     println!("|---|---|---|");
     for r in rows {

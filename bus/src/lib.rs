@@ -12,7 +12,10 @@
 //! - [`Bus::declare_alive`], [`Bus::watch_alive`], [`Bus::alive_now`]:
 //!   liveliness tokens of live actors;
 //! - [`Bus::latest_publisher`] / [`Bus::fetch_latest`]: broadcast a value and
-//!   serve the newest one to late joiners (current weights).
+//!   serve the newest one to late joiners (current weights);
+//! - messages of 256 KiB or more are written once into Zenoh shared memory,
+//!   so same-host subscribers map them instead of each receiving a copy
+//!   (see [`shm`]).
 //!
 //! The API is blocking (it uses Zenoh's own runtime, so it works from plain
 //! threads such as an actor's simulation loop and from tokio's multi-thread

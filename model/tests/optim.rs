@@ -42,17 +42,32 @@ fn backward(params: &[Tensor], target: &Tensor) {
     loss.backward();
 }
 
+/// A store and its optimiser, from the same start as every other.
+struct Run {
+    _vs: nn::VarStore,
+    params: Vec<Tensor>,
+    adam: Adam,
+}
+
+fn run(kind: Kind) -> Run {
+    let (vs, params) = store(0.5, kind);
+    let adam = Adam::new(&vs, AdamConfig::default());
+    Run { _vs: vs, params, adam }
+}
+
+fn target() -> Tensor {
+    wave(&[700, 300], 3.0) * 20.0
+}
+
 fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
     (a.to_kind(Kind::Double) - b.to_kind(Kind::Double)).abs().max().double_value(&[])
 }
 
 #[test]
 fn fused_step_equals_clip_then_step_then_zero() {
-    let target = wave(&[700, 300], 3.0) * 20.0;
-    let (vs_a, a) = store(0.5, Kind::Float);
-    let (vs_b, b) = store(0.5, Kind::Float);
-    let mut adam_a = Adam::new(&vs_a, AdamConfig::default());
-    let mut adam_b = Adam::new(&vs_b, AdamConfig::default());
+    let target = target();
+    let (Run { params: a, adam: mut adam_a, _vs: _store_a }, Run { params: b, adam: mut adam_b, _vs: _store_b }) =
+        (run(Kind::Float), run(Kind::Float));
     for _ in 0..5 {
         adam_a.zero_grad();
         backward(&a, &target);
@@ -75,11 +90,9 @@ fn fused_step_equals_clip_then_step_then_zero() {
 
 #[test]
 fn fused_f32_step_matches_the_libtorch_ops_path_on_f64() {
-    let target = wave(&[700, 300], 3.0) * 20.0;
-    let (vs32, p32) = store(0.5, Kind::Float);
-    let (vs64, p64) = store(0.5, Kind::Double);
-    let mut adam32 = Adam::new(&vs32, AdamConfig::default());
-    let mut adam64 = Adam::new(&vs64, AdamConfig::default());
+    let target = target();
+    let (Run { params: p32, adam: mut adam32, _vs: _store32 }, Run { params: p64, adam: mut adam64, _vs: _store64 }) =
+        (run(Kind::Float), run(Kind::Double));
     for _ in 0..10 {
         backward(&p32, &target);
         backward(&p64, &target);

@@ -117,6 +117,13 @@ impl Bus {
         self.large_messages.enabled()
     }
 
+    /// Whether this session's shared-memory pool exists (`Some(true)`),
+    /// could not be created (`Some(false)`: no `/dev/shm`, or the memory
+    /// lock limit), or has not been needed yet (`None`).
+    pub fn shared_memory_pool(&self) -> Option<bool> {
+        self.large_messages.ready()
+    }
+
     /// The keys of this bus's run (`lpnav/<run_id>/...`).
     pub fn keys(&self) -> &Keys {
         &self.keys

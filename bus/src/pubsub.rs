@@ -54,6 +54,9 @@ pub struct SubscriberStats {
     /// Sequence numbers skipped by senders (per key and sender id): messages
     /// lost before they reached this subscriber.
     pub missing: u64,
+    /// Delivered messages that arrived in a shared-memory buffer (a
+    /// same-host publisher, see [`crate::shm`]) rather than as bytes.
+    pub shared_memory: u64,
 }
 
 impl SubscriberStats {
@@ -335,6 +338,9 @@ impl<M: WireMessage> Subscriber<M> {
         match decoded {
             Ok(envelope) => {
                 tally.count_delivery(key, &envelope.header);
+                if sample.payload().as_shm().is_some() {
+                    tally.stats.shared_memory += 1;
+                }
                 Some(envelope)
             }
             Err(error) => {

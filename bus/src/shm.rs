@@ -14,7 +14,12 @@
 //! Zenoh's own "transport optimisation" also moves large payloads into
 //! shared memory, but per link (it copies the message once for each
 //! subscriber session into a 16 MiB arena, which a 64-way 2.3 MiB fan-out
-//! exhausts after seven); the explicit buffer here is shared by all links.
+//! exhausts after seven); the explicit buffer here is shared by all links,
+//! and lpnav's Zenoh configs turn the implicit one off.
+//!
+//! Creating the pool fails without `/dev/shm` or when the process may not
+//! lock that much memory (Zenoh `mlock`s segments; `ulimit -l`); the first
+//! failure is reported once on stderr.
 //!
 //! The pool is created on the first message of at least
 //! [`SHM_THRESHOLD_BYTES`], sized for several messages of that size in
@@ -34,8 +39,10 @@ pub const SHM_THRESHOLD_BYTES: usize = 256 * 1024;
 /// The pool holds this many messages of the first large size, so a new
 /// broadcast finds room while subscribers still decode the last few.
 const POOL_MESSAGES: usize = 8;
-/// Smallest pool, so messages that grow a little still fit.
-const MIN_POOL_BYTES: usize = 32 << 20;
+/// Smallest pool, so messages that grow a little still fit. Zenoh locks
+/// the pool in RAM (`mlock`), so it is kept modest: one per publishing
+/// process.
+const MIN_POOL_BYTES: usize = 16 << 20;
 
 enum PoolState {
     /// No large message sent yet.
@@ -58,6 +65,16 @@ impl LargeMessagePool {
 
     pub(crate) fn enabled(&self) -> bool {
         self.enabled
+    }
+
+    /// `Some(true)` once a pool exists, `Some(false)` if creating it failed,
+    /// `None` before the first large message.
+    pub(crate) fn ready(&self) -> Option<bool> {
+        match *self.state.lock().unwrap_or_else(|p| p.into_inner()) {
+            PoolState::Untried => None,
+            PoolState::Ready(_) => Some(true),
+            PoolState::Unavailable => Some(false),
+        }
     }
 
     /// `bytes` as a Zenoh payload: in a shared-memory buffer when large and

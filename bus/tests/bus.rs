@@ -146,6 +146,51 @@ fn six_megabyte_weights_arrive_intact_twenty_times() {
     b.close().unwrap();
 }
 
+/// Two peers whose sessions have Zenoh shared memory on or off.
+fn pair_with_shared_memory(run: &str, on: bool) -> (Bus, Bus) {
+    let endpoint = free_loopback_endpoint().expect("free port");
+    let cfg = |listen: &[&str], connect: &[&str], sender: &str| {
+        BusConfig::loopback(run, listen, connect).with_sender(sender).with_zenoh("transport/shared_memory/enabled", on.into())
+    };
+    let a = Bus::open(&cfg(&[endpoint.as_str()], &[], "peer-a")).expect("open a");
+    let b = Bus::open(&cfg(&[], &[endpoint.as_str()], "peer-b")).expect("open b");
+    (a, b)
+}
+
+#[test]
+fn large_messages_travel_in_shared_memory_on_one_host_and_as_bytes_without_it() {
+    for on in [true, false] {
+        let (a, b) = pair_with_shared_memory(&format!("shm{}", on as u8), on);
+        assert_eq!(a.shared_memory_enabled(), on);
+        let sub = b.subscribe::<WeightsUpdate>(&b.keys().weights_all()).unwrap();
+        let probe = a.raw_publisher(&a.keys().weights("probe")).unwrap();
+        await_route(&probe, &big_weights(0, 0), &sub);
+        let publisher = a.publisher::<WeightsUpdate>(&a.keys().weights("backbone")).unwrap();
+        for version in 1..=5 {
+            publisher.send(&big_weights(version, 2)).unwrap();
+            let got = sub.recv_timeout(Duration::from_secs(30)).unwrap().expect("2 MB weights lost");
+            assert_eq!(got.message, big_weights(version, 2), "intact either way");
+        }
+        let stats = sub.stats();
+        match (on, a.shared_memory_pool()) {
+            (true, Some(true)) => assert_eq!(stats.shared_memory, 5, "every large message mapped, none copied"),
+            // A machine without /dev/shm, or whose memory-lock limit is below
+            // the pool: the messages still arrived (above), as bytes.
+            (true, Some(false)) => {
+                eprintln!("no shared-memory pool on this machine: checked the plain-bytes fallback only");
+                assert_eq!(stats.shared_memory, 0);
+            }
+            (true, None) => panic!("a 2 MB message did not create the pool"),
+            (false, pool) => {
+                assert_eq!(pool, None, "no pool when shared memory is off");
+                assert_eq!(stats.shared_memory, 0, "all as bytes");
+            }
+        }
+        a.close().unwrap();
+        b.close().unwrap();
+    }
+}
+
 #[test]
 fn malformed_messages_are_counted_and_skipped() {
     let (a, b) = pair("bad");

@@ -12,7 +12,7 @@
 //! let act = net.act(&Tensor::zeros([5, 3], (Kind::Float, Device::Cpu)),
 //!                   &Tensor::zeros([5, 4], (Kind::Float, Device::Cpu)));
 //! assert_eq!(act.action.size(), [5, 2]);
-//! assert_eq!(act.value.size(), [5]);
+//! assert_eq!(act.value.expect("act runs the critic").size(), [5]);
 //! ```
 use crate::error::ModelError;
 use crate::layers::Mlp;

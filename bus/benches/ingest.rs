@@ -419,8 +419,11 @@ fn main() {
     } else {
         (300, 40)
     };
-    let ingest_rounds = if smoke { 1 } else { 5 };
-    let mut rows = ingest_rows(messages, ingest_rounds);
+    // Raw loopback TCP alone swings 0.8-1.7 GiB/s between runs here: many
+    // short interleaved rounds give the medians (and so the ratio) more to
+    // stand on than a few long ones.
+    let (ingest_messages, ingest_rounds) = if smoke { (messages, 1) } else if quick() { (messages, 5) } else { (100, 15) };
+    let mut rows = ingest_rows(ingest_messages, ingest_rounds);
     rows.push(codec_only(messages));
     // The backbone's real weights, measured from a checkpoint: the policy
     // part the learner broadcasts (actor + its normaliser, 1.06 MiB) and

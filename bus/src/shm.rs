@@ -105,7 +105,10 @@ impl LargeMessagePool {
         };
         // Reclaim buffers every subscriber has dropped, compact, then give up
         // rather than wait: a plain send is always possible.
-        match provider.alloc(bytes.len()).with_policy::<Defragment<GarbageCollect>>().wait() {
+        let allocated = provider.alloc(bytes.len()).with_policy::<Defragment<GarbageCollect>>().wait();
+        // The buffer owns its chunk: copy without holding other senders up.
+        drop(state);
+        match allocated {
             Ok(mut buffer) => {
                 buffer.copy_from_slice(&bytes);
                 buffer.into()

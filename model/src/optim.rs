@@ -304,41 +304,40 @@ const MIN_ELEMENTS_PER_THREAD: usize = 1 << 16;
 
 /// Runs the fused update over all slices, on as many threads as libtorch's
 /// intra-op pool has (the learner's configured `torch_threads`), each
-/// thread taking an equal share of the elements. Elements are independent,
-/// so the result does not depend on the split.
+/// taking an equal share of the elements, the calling thread one of them.
+/// Elements are independent, so the result does not depend on the split.
 fn fused_adam(slices: Vec<FusedSlices<'_>>, constants: &AdamStepConstants, zero_grads: bool) {
     let total: usize = slices.iter().map(FusedSlices::len).sum();
     let threads = (tch::get_num_threads().max(1) as usize).min(total / MIN_ELEMENTS_PER_THREAD).max(1);
+    let run = |part: Vec<FusedSlices<'_>>| part.into_iter().for_each(|s| adam_kernel(s, constants, zero_grads));
     if threads == 1 {
-        for s in slices {
-            adam_kernel(s, constants, zero_grads);
-        }
+        run(slices);
         return;
     }
+    // Consecutive shares of `share` elements, splitting a parameter where a
+    // share ends.
     let share = total.div_ceil(threads);
-    let mut work: Vec<Vec<FusedSlices<'_>>> = (0..threads).map(|_| Vec::new()).collect();
-    let (mut bucket, mut room) = (0, share);
+    let mut work: Vec<Vec<FusedSlices<'_>>> = vec![Vec::new()];
+    let mut room = share;
     for mut s in slices {
         while s.len() > 0 {
-            if room == 0 && bucket + 1 < threads {
-                bucket += 1;
+            if room == 0 {
+                work.push(Vec::new());
                 room = share;
             }
-            let take = s.len().min(room.max(1));
+            let take = s.len().min(room);
             let (head, tail) = s.split_at(take);
-            work[bucket].push(head);
-            room = room.saturating_sub(take);
+            room -= head.len();
+            work.last_mut().expect("one share at least").push(head);
             s = tail;
         }
     }
+    let mine = work.pop().unwrap_or_default();
     std::thread::scope(|scope| {
         for part in work {
-            scope.spawn(move || {
-                for s in part {
-                    adam_kernel(s, constants, zero_grads);
-                }
-            });
+            scope.spawn(move || run(part));
         }
+        run(mine);
     });
 }
 

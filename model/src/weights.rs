@@ -48,15 +48,7 @@ pub trait NamedState {
 
     /// The weights as a wire message, stamped with `policy` and `version`.
     fn to_weights_update(&self, policy: &str, version: u64) -> Result<WeightsUpdate, ModelError> {
-        let tensors = self
-            .state_dict()?
-            .iter()
-            .map(|(name, t)| NamedTensor {
-                name: name.clone(),
-                value: F32Array::new(t.shape.iter().map(|&d| d as u32).collect(), t.to_f32_vec()),
-            })
-            .collect();
-        Ok(WeightsUpdate::new(policy, version, self.obs_layout(), tensors))
+        Ok(weights_update_of(&self.state_dict()?, policy, version, self.obs_layout(), |_| true))
     }
 
     /// Whether tensor `name` is needed to act, as opposed to only to train
@@ -73,9 +65,7 @@ pub trait NamedState {
     /// backbone's full weights) because it recomputes every value with its
     /// own critic anyway.
     fn to_policy_update(&self, policy: &str, version: u64) -> Result<WeightsUpdate, ModelError> {
-        let mut update = self.to_weights_update(policy, version)?;
-        update.tensors.retain(|t| self.is_policy_tensor(&t.name));
-        Ok(WeightsUpdate::new(policy, version, self.obs_layout(), update.tensors))
+        Ok(weights_update_of(&self.state_dict()?, policy, version, self.obs_layout(), |name| self.is_policy_tensor(name)))
     }
 
     /// Loads a wire update (checksum, finiteness, layout, names and shapes
@@ -97,16 +87,15 @@ pub trait NamedState {
             let shape = t.value.shape.iter().map(|&d| d as usize).collect();
             dict.insert(t.name.clone(), HostTensor::f32(shape, t.value.data.clone()));
         }
-        let current = self.state_dict()?;
-        let has_rest = current.iter().any(|(name, _)| !self.is_policy_tensor(name));
-        let part = if has_rest && dict.iter().all(|(name, _)| self.is_policy_tensor(name)) {
-            for (name, tensor) in current.iter().filter(|(name, _)| !self.is_policy_tensor(name)) {
+        // Only an update of policy tensors alone can be partial; only then is
+        // the network's current state needed (for the tensors it keeps).
+        let mut part = WeightsPart::Full;
+        if dict.iter().all(|(name, _)| self.is_policy_tensor(name)) {
+            for (name, tensor) in self.state_dict()?.iter().filter(|(name, _)| !self.is_policy_tensor(name)) {
                 dict.insert(name.clone(), tensor.clone());
+                part = WeightsPart::Policy;
             }
-            WeightsPart::Policy
-        } else {
-            WeightsPart::Full
-        };
+        }
         self.load_state_dict(&dict)?;
         Ok((update.version, part))
     }
@@ -137,6 +126,26 @@ pub trait NamedState {
             .map_err(|e| ModelError::InFile { path: path.into(), source: Box::new(e) })?;
         Ok(info)
     }
+}
+
+/// The tensors of `state` that `keep` names, as a wire message (checksum
+/// over exactly those).
+fn weights_update_of(
+    state: &StateDict,
+    policy: &str,
+    version: u64,
+    obs_layout: &str,
+    keep: impl Fn(&str) -> bool,
+) -> WeightsUpdate {
+    let tensors = state
+        .iter()
+        .filter(|(name, _)| keep(name))
+        .map(|(name, t)| NamedTensor {
+            name: name.clone(),
+            value: F32Array::new(t.shape.iter().map(|&d| d as u32).collect(), t.to_f32_vec()),
+        })
+        .collect();
+    WeightsUpdate::new(policy, version, obs_layout, tensors)
 }
 
 /// Which tensors a loaded [`WeightsUpdate`] carried.

@@ -212,7 +212,7 @@ impl ActorCritic for BackboneActorCritic {
         let (p, r) = (self.config.proprio_dim as i64, self.config.rays.dim() as i64);
         let proprio = self.actor_norm.normalize(&obs.narrow(1, 0, p));
         let rays = self.actor_encoder.forward(&obs.narrow(1, p, r));
-        self.actor_mean.forward(&self.actor_mlp.forward(&Tensor::cat(&[proprio, rays], 1)))
+        self.actor_mean.forward(&self.actor_mlp.forward_concat(&[proprio, rays]))
     }
     fn log_std(&self) -> Tensor {
         self.log_std.shallow_clone()
@@ -221,7 +221,7 @@ impl ActorCritic for BackboneActorCritic {
         let (p, r) = (self.config.proprio_dim as i64, self.config.rays.dim() as i64);
         let plain = self.critic_norm.normalize(&self.critic_plain_part(critic_obs));
         let rays = self.critic_encoder.forward(&critic_obs.narrow(1, p, r));
-        self.critic_value.forward(&self.critic_mlp.forward(&Tensor::cat(&[plain, rays], 1))).squeeze_dim(-1)
+        self.critic_value.forward(&self.critic_mlp.forward_concat(&[plain, rays])).squeeze_dim(-1)
     }
     fn update_normalizers(&mut self, obs: &Tensor, critic_obs: &Tensor) -> Result<(), ModelError> {
         self.check_inputs(obs, critic_obs)?;

@@ -9,6 +9,22 @@ pub(crate) fn positive(x: f64) -> bool {
     x.is_finite() && x > 0.0
 }
 
+/// ELU computed in place on a fresh layer output.
+///
+/// Why in place: libtorch's ELU backward then works from the saved result
+/// (`grad * (out + 1)` where `out <= 0`) instead of re-evaluating `exp` on
+/// the saved input, and no second activation buffer is allocated. ELU was
+/// ~15% of a backbone PPO mini-batch on CPU (profiled: `expm1` forward,
+/// `exp` again in the backward); in place takes the backward's `exp` out
+/// (ray encoder forward+backward 16.9 -> 15.1 ms, batch 1024). The value
+/// is the same; the gradient differs from the out-of-place one only by
+/// rounding. Only for outputs nobody else holds: conv and linear do not
+/// keep their output for their own backward, so autograd allows it.
+pub fn elu_in_place(mut x: Tensor) -> Tensor {
+    let _ = x.elu_();
+    x
+}
+
 /// Shape of the raycast part of an observation: `groups` grids of
 /// `rows x cols` cells, row-major, group after group (front, left, right).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -146,9 +162,9 @@ impl RayEncoder {
         let batch = rays.size()[0];
         let mut x = rays.reshape([batch * self.grid.groups as i64, 1, self.grid.rows as i64, self.grid.cols as i64]);
         for conv in &self.convs {
-            x = conv.forward(&x).elu();
+            x = elu_in_place(conv.forward(&x));
         }
-        let features = self.project.forward(&x.flatten(1, -1)).elu();
+        let features = elu_in_place(self.project.forward(&x.flatten(1, -1)));
         features.reshape([batch, self.output_dim() as i64])
     }
 }
@@ -179,9 +195,53 @@ impl Mlp {
         self.output_dim
     }
     pub fn forward(&self, x: &Tensor) -> Tensor {
-        let mut x = x.shallow_clone();
-        for layer in &self.layers {
-            x = layer.forward(&x).elu();
+        match self.layers.first() {
+            Some(first) => self.forward_rest(elu_in_place(first.forward(x))),
+            None => x.shallow_clone(),
+        }
+    }
+
+    /// The same as `forward(&Tensor::cat(parts, 1))`, without building the
+    /// concatenation: the first layer is applied as one matrix product per
+    /// part against that part's columns of its weight, summed.
+    ///
+    /// Why: when some parts are data (the normalised proprioception) and
+    /// others come out of a trained encoder, the backward through a
+    /// concatenation computes the input gradient for every column and then
+    /// throws the data columns' part away; per-part products give autograd
+    /// nothing to compute for a part that needs no gradient. For the
+    /// backbone that is 97 of the actor's 193 and 179 of the critic's 275
+    /// input columns. The weight, its name and its shape are unchanged.
+    pub fn forward_concat(&self, parts: &[Tensor]) -> Tensor {
+        let Some(first) = self.layers.first() else { return Tensor::cat(parts, 1) };
+        let mut offset = 0;
+        let mut y: Option<Tensor> = None;
+        for part in parts {
+            let width = part.size().get(1).copied().unwrap_or(0);
+            let columns = first.ws.narrow(1, offset, width).tr();
+            offset += width;
+            y = Some(match y {
+                None => match &first.bs {
+                    Some(bias) => bias.addmm(part, &columns),
+                    None => part.matmul(&columns),
+                },
+                Some(mut acc) => {
+                    let _ = acc.addmm_(part, &columns);
+                    acc
+                }
+            });
+        }
+        let width = first.ws.size()[1];
+        assert_eq!(offset, width, "MLP input parts are {offset} columns wide, its first layer takes {width}");
+        match y {
+            Some(y) => self.forward_rest(elu_in_place(y)),
+            None => panic!("MLP forward_concat needs at least one input part"),
+        }
+    }
+
+    fn forward_rest(&self, mut x: Tensor) -> Tensor {
+        for layer in &self.layers[1..] {
+            x = elu_in_place(layer.forward(&x));
         }
         x
     }

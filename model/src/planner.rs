@@ -210,8 +210,7 @@ impl PlannerGru {
         let front = (c.yaw_dim + c.nu_dim) as i64;
         let plain = self.norm.normalize(&self.plain_part(obs));
         let features = self.encoder.forward(&obs.narrow(1, front, c.rays.dim() as i64));
-        let input = Tensor::cat(&[plain.narrow(1, 0, front), features, plain.narrow(1, front, c.goal_dim as i64)], 1);
-        self.fusion.forward(&input)
+        self.fusion.forward_concat(&[plain.narrow(1, 0, front), features, plain.narrow(1, front, c.goal_dim as i64)])
     }
 
     fn cell(&self, input: &Tensor, hidden: &Tensor) -> Tensor {

@@ -36,7 +36,9 @@ initialised like tch's defaults, from PyTorch's generator (other draws).
 
 Usage: `.deps/pytorch-bench/venv/bin/python ppo/benches/ppo_update.py`
 (LPNAV_BENCH_REPS=n sets the timed updates per row, default 5;
-LPNAV_PY_OPTIM=torch|fused picks the optimiser, default torch). Prints a
+LPNAV_PY_OPTIM=torch|fused picks the optimiser, default torch;
+LPNAV_PY_LAYERS=stock|lpnav picks the layer form, default stock: see LAYERS
+below). Prints a
 markdown table and one tab-separated `ROW` line per row for the script.
 """
 
@@ -128,6 +130,21 @@ class ObsNormalizer:
         return ((x - self.mean_tensor) / self.denominator_tensor).clamp(-self.clip, self.clip)
 
 
+# LPNAV_PY_LAYERS=stock (default): ELU out of place and a concatenated MLP
+# input, as PyTorch code is usually written (rsl_rl's nn.ELU()). =lpnav: the
+# two layer-level choices lpnav makes (model/src/layers.rs), in PyTorch: ELU
+# in place (its backward then reads the saved result instead of evaluating
+# exp again) and the first MLP layer applied per input part, so no input
+# gradient is computed for the data columns.
+LAYERS = os.environ.get("LPNAV_PY_LAYERS", "stock")
+if LAYERS not in ("stock", "lpnav"):
+    sys.exit(f"LPNAV_PY_LAYERS={LAYERS}: expected stock or lpnav")
+
+
+def elu(x):
+    return nn.functional.elu(x, inplace=LAYERS == "lpnav")
+
+
 class Mlp(nn.Module):
     """model/src/layers.rs `Mlp`: ELU after every layer."""
 
@@ -139,7 +156,21 @@ class Mlp(nn.Module):
 
     def forward(self, x):
         for layer in self.layers:
-            x = nn.functional.elu(layer(x))
+            x = elu(layer(x))
+        return x
+
+    def forward_concat(self, parts):
+        """`forward(torch.cat(parts, 1))`; per part under LPNAV_PY_LAYERS=lpnav."""
+        if LAYERS == "stock":
+            return self.forward(torch.cat(parts, 1))
+        first, offset, y = self.layers[0], 0, None
+        for part in parts:
+            columns = first.weight.narrow(1, offset, part.shape[1]).t()
+            offset += part.shape[1]
+            y = torch.addmm(first.bias, part, columns) if y is None else y.addmm_(part, columns)
+        x = elu(y)
+        for layer in self.layers[1:]:
+            x = elu(layer(x))
         return x
 
 
@@ -164,8 +195,8 @@ class RayEncoder(nn.Module):
         batch = rays.shape[0]
         x = rays.reshape(batch * self.groups, 1, self.rows, self.cols)
         for conv in self.convs:
-            x = nn.functional.elu(conv(x))
-        features = nn.functional.elu(self.project(x.flatten(1, -1)))
+            x = elu(conv(x))
+        features = elu(self.project(x.flatten(1, -1)))
         return features.reshape(batch, self.output_dim)
 
 
@@ -242,12 +273,12 @@ class BackboneActorCritic(ActorCritic):
     def action_mean(self, obs):
         proprio = self.actor_norm.normalize(obs.narrow(1, 0, self.proprio))
         rays = self.actor_encoder(obs.narrow(1, self.proprio, self.ray_dim))
-        return self.actor_mean(self.actor_mlp(torch.cat([proprio, rays], 1)))
+        return self.actor_mean(self.actor_mlp.forward_concat([proprio, rays]))
 
     def value(self, critic_obs):
         plain = self.critic_norm.normalize(self.critic_plain_part(critic_obs))
         rays = self.critic_encoder(critic_obs.narrow(1, self.proprio, self.ray_dim))
-        return self.critic_value(self.critic_mlp(torch.cat([plain, rays], 1))).squeeze(-1)
+        return self.critic_value(self.critic_mlp.forward_concat([plain, rays])).squeeze(-1)
 
     def update_normalizers(self, obs, critic_obs):
         self.actor_norm.update(obs.narrow(1, 0, self.proprio))
@@ -466,7 +497,7 @@ def main():
             if rnd > 0:
                 times[i].append(seconds)  # round 0 warms up allocators and thread pools
 
-    print(f"PyTorch {torch.__version__} (optimiser: {os.environ.get('LPNAV_PY_OPTIM', 'torch')}) PPO update, batch {batch}, {NUM_EPOCHS} epochs x {NUM_MINI_BATCHES} "
+    print(f"PyTorch {torch.__version__} (optimiser: {os.environ.get('LPNAV_PY_OPTIM', 'torch')}, layers: {LAYERS}) PPO update, batch {batch}, {NUM_EPOCHS} epochs x {NUM_MINI_BATCHES} "
           f"mini-batches, Adam, grad clip 1.0, f32 CPU, {reps} timed updates per row")
     print("(samples/s = batch x epochs / update wall time; median, with min-max over the timed updates)\n")
     print("| network | threads | PyTorch samples/s | update ms |")

@@ -112,12 +112,22 @@ fn main() {
     lpnav_ppo::set_threads(1).unwrap();
     let mlp = "MLP 300->(512,256,128)->29";
     let backbone = "backbone 289/371, CNN rays";
-    let mut rows = [
+    let rows = [
         Setting { label: mlp, threads: 1, baseline_tch: "22.9k", baseline_torch: "21.9k", row: mlp_row() },
         Setting { label: mlp, threads: 2, baseline_tch: "37k-44k", baseline_torch: "34k-37k", row: mlp_row() },
         Setting { label: backbone, threads: 1, baseline_tch: "-", baseline_torch: "-", row: backbone_row() },
         Setting { label: backbone, threads: 2, baseline_tch: "-", baseline_torch: "-", row: backbone_row() },
     ];
+    // LPNAV_BENCH_ROWS=backbone (or mlp) keeps the rows whose label starts
+    // with it and LPNAV_BENCH_THREADS=n those at n threads, e.g. to profile
+    // one setting.
+    let label_filter = std::env::var("LPNAV_BENCH_ROWS").unwrap_or_default().to_lowercase();
+    let threads_filter: Option<usize> = std::env::var("LPNAV_BENCH_THREADS").ok().and_then(|v| v.parse().ok());
+    let mut rows: Vec<Setting> = rows
+        .into_iter()
+        .filter(|s| s.label.to_lowercase().starts_with(&label_filter))
+        .filter(|s| threads_filter.is_none_or(|n| n == s.threads))
+        .collect();
     let mut times: Vec<Vec<f64>> = vec![Vec::new(); rows.len()];
     for round in 0..=reps {
         for (i, setting) in rows.iter_mut().enumerate() {

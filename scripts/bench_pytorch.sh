@@ -9,6 +9,9 @@
 #   LPNAV_BENCH_PASSES=n                     n passes of both benches (default 1),
 #                                            alternating which goes first
 #   LPNAV_BENCH_ORDER=python-first           run the PyTorch bench first
+#   LPNAV_PY_LAYERS=stock|lpnav              PyTorch's layer form (default stock:
+#                                            ELU out of place, concatenated inputs)
+#   LPNAV_PY_OPTIM=torch|fused               PyTorch's Adam (default torch.optim.Adam)
 #
 # The Rust side is `cargo bench -p lpnav-ppo --bench ppo_update`; the Python
 # side is ppo/benches/ppo_update.py (our own port of that bench and of
@@ -103,6 +106,8 @@ cd "$ROOT"
 reps="${LPNAV_BENCH_REPS:-5}"
 passes="${LPNAV_BENCH_PASSES:-1}"
 export LPNAV_BENCH_REPS="$reps"
+# The table pairs all four rows of both sides: no row filters here.
+unset LPNAV_BENCH_ROWS LPNAV_BENCH_THREADS
 log "building the Rust bench (untimed; may wait on the cargo lock)"
 cargo bench -p lpnav-ppo --bench ppo_update --no-run >&2
 

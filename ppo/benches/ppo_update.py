@@ -24,7 +24,10 @@ written from that Rust code op for op where PyTorch offers the same op:
   per round, round 0 untimed, median (sort, element n/2) with min-max.
 
 Where it differs (stock PyTorch in place of lpnav's own code; see
-BENCHMARKS.md): torch.optim.Adam (its default single-tensor CPU path) and
+BENCHMARKS.md): by default ELU out of place and concatenated MLP inputs, as
+PyTorch code is usually written, where lpnav computes ELU in place and the
+first MLP layer per input part (LPNAV_PY_LAYERS=lpnav does the same here);
+torch.optim.Adam (its default single-tensor CPU path) and
 torch.nn.utils.clip_grad_norm_ instead of lpnav's fused clip + Adam + zero
 pass (model/src/optim.rs; LPNAV_PY_OPTIM=fused runs torch.optim.Adam with
 fused=True, PyTorch's own fused CPU kernel, for comparison);

@@ -6,8 +6,10 @@
 //! `shared/reference/baselines.md`.
 //!
 //! `cargo bench -p lpnav-ppo --bench ppo_update` (`LPNAV_BENCH_REPS=n` sets
-//! the timed updates per row, default 5). Rows are interleaved, one update
-//! each per round, so machine noise spreads over all rows alike.
+//! the timed updates per row, default 5; `LPNAV_BENCH_ROWS=backbone|mlp` and
+//! `LPNAV_BENCH_THREADS=n` keep only matching rows, e.g. under `perf`).
+//! Rows are interleaved, one update each per round, so machine noise spreads
+//! over all rows alike.
 use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig, MlpActorCritic, MlpActorCriticConfig};
 use lpnav_ppo::{ChunkRecorder, Ppo, PpoConfig, RolloutBatch, StepOutcome};
 use lpnav_proto::messages::TrajectoryChunk;

@@ -120,12 +120,9 @@ fn raw_throughput(count: usize, transport: Transport) -> Throughput {
     let start = Instant::now();
     let sender = std::thread::spawn(move || {
         for _ in 0..count {
-            // The raw counterpart of what a typed publisher does with its
-            // bytes: straight to Zenoh, or written once into shared memory.
-            match transport {
-                Transport::Network => publisher.send(payload.clone()).expect("send"),
-                Transport::SharedMemory => publisher.send_large(payload.clone()).expect("send"),
-            }
+            // What a typed publisher does with its bytes: into shared memory
+            // when the session has it on, straight to Zenoh otherwise.
+            publisher.send_large(payload.clone()).expect("send");
         }
         hub
     });
@@ -228,7 +225,7 @@ fn ingest_rows(count: usize, rounds: usize) -> Vec<Row> {
     let mut rows = Vec::new();
     for (i, transport) in transports.into_iter().enumerate() {
         let (spread_raw, spread_typed) = (spread(&raw[i]), spread(&typed[i]));
-        let (r, t) = (median(raw[i].clone()), median(typed[i].clone()));
+        let (r, t) = (median(std::mem::take(&mut raw[i])), median(std::mem::take(&mut typed[i])));
         rows.push(Row {
             what: format!("raw Zenoh, 1 MiB payloads, {}", transport.label()),
             value: format!("{:.0} MiB/s ({:.0} msg/s)", r.mib_per_s(), r.per_s()),

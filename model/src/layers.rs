@@ -213,30 +213,26 @@ impl Mlp {
     /// backbone that is 97 of the actor's 193 and 179 of the critic's 275
     /// input columns. The weight, its name and its shape are unchanged.
     pub fn forward_concat(&self, parts: &[Tensor]) -> Tensor {
-        let Some(first) = self.layers.first() else { return Tensor::cat(parts, 1) };
+        let (Some(first), Some((head, rest))) = (self.layers.first(), parts.split_first()) else {
+            return Tensor::cat(parts, 1);
+        };
         let mut offset = 0;
-        let mut y: Option<Tensor> = None;
-        for part in parts {
-            let width = part.size().get(1).copied().unwrap_or(0);
+        let mut columns_for = |part: &Tensor| {
+            let width = part.size()[1];
             let columns = first.ws.narrow(1, offset, width).tr();
             offset += width;
-            y = Some(match y {
-                None => match &first.bs {
-                    Some(bias) => bias.addmm(part, &columns),
-                    None => part.matmul(&columns),
-                },
-                Some(mut acc) => {
-                    let _ = acc.addmm_(part, &columns);
-                    acc
-                }
-            });
+            columns
+        };
+        let mut y = match &first.bs {
+            Some(bias) => bias.addmm(head, &columns_for(head)),
+            None => head.matmul(&columns_for(head)),
+        };
+        for part in rest {
+            let _ = y.addmm_(part, &columns_for(part));
         }
         let width = first.ws.size()[1];
         assert_eq!(offset, width, "MLP input parts are {offset} columns wide, its first layer takes {width}");
-        match y {
-            Some(y) => self.forward_rest(elu_in_place(y)),
-            None => panic!("MLP forward_concat needs at least one input part"),
-        }
+        self.forward_rest(elu_in_place(y))
     }
 
     fn forward_rest(&self, mut x: Tensor) -> Tensor {

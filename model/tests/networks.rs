@@ -223,7 +223,7 @@ fn policy_only_update_moves_the_actor_and_leaves_the_critic() {
     let critic_before = actor.state_dict().unwrap();
     let (version, part) = actor.load_weights_update_part(&update).unwrap();
     assert_eq!((version, part), (9, WeightsPart::Policy));
-    let (obs, critic) = backbone_inputs(&learner, 7);
+    let (obs, _) = backbone_inputs(&learner, 7);
     let (ma, mb) = tch::no_grad(|| (learner.action_mean(&obs), actor.action_mean(&obs)));
     assert!(ma.equal(&mb), "the actor acts exactly as the learner's policy");
     let after = actor.state_dict().unwrap();
@@ -233,7 +233,6 @@ fn policy_only_update_moves_the_actor_and_leaves_the_critic() {
     let act = actor.act_policy(&obs);
     assert!(act.value.is_none());
     assert_eq!(act.action.size(), [7, 29]);
-    let _ = critic;
 
     // A full update still loads as one.
     assert_eq!(actor.load_weights_update_part(&full).unwrap(), (9, WeightsPart::Full));

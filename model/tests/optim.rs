@@ -63,49 +63,50 @@ fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
     (a.to_kind(Kind::Double) - b.to_kind(Kind::Double)).abs().max().double_value(&[])
 }
 
+/// Every parameter of `b` within `tolerance` of its counterpart in `a`, and
+/// every gradient of `b` left at zero by its fused step.
+fn assert_close_with_zeroed_grads(a: &[Tensor], b: &[Tensor], tolerance: f64, what: &str) {
+    for (pa, pb) in a.iter().zip(b) {
+        assert!(max_abs_diff(pa, pb) < tolerance, "{what}: parameters differ by {}", max_abs_diff(pa, pb));
+        assert_eq!(pb.grad().abs().sum(Kind::Double).double_value(&[]), 0.0, "{what}: gradients left at zero");
+    }
+}
+
 #[test]
 fn fused_step_equals_clip_then_step_then_zero() {
     let target = target();
-    let (Run { params: a, adam: mut adam_a, _vs: _store_a }, Run { params: b, adam: mut adam_b, _vs: _store_b }) =
-        (run(Kind::Float), run(Kind::Float));
+    let (mut separate, mut fused) = (run(Kind::Float), run(Kind::Float));
     for _ in 0..5 {
-        adam_a.zero_grad();
-        backward(&a, &target);
-        let norm_a = adam_a.clip_grad_norm(1.0);
-        adam_a.step(1e-3);
-        adam_a.zero_grad();
+        separate.adam.zero_grad();
+        backward(&separate.params, &target);
+        let norm_a = separate.adam.clip_grad_norm(1.0);
+        separate.adam.step(1e-3);
+        separate.adam.zero_grad();
 
-        backward(&b, &target);
-        let norm_b = adam_b.clip_step_and_zero(1.0, 1e-3);
+        backward(&fused.params, &target);
+        let norm_b = fused.adam.clip_step_and_zero(1.0, 1e-3);
         assert!(norm_a > 1.0, "the test must exercise clipping, norm {norm_a}");
         // The parameters drift apart by f32 rounding after the first step.
         assert!((norm_a - norm_b).abs() <= 1e-5 * norm_a, "norms {norm_a} vs {norm_b}");
     }
-    for (pa, pb) in a.iter().zip(&b) {
-        assert!(max_abs_diff(pa, pb) < 1e-6, "parameters differ by {}", max_abs_diff(pa, pb));
-        assert_eq!(pb.grad().abs().sum(Kind::Double).double_value(&[]), 0.0, "gradients left at zero");
-    }
-    assert_eq!(adam_b.steps(), 5);
+    assert_close_with_zeroed_grads(&separate.params, &fused.params, 1e-6, "fused vs separate calls");
+    assert_eq!(fused.adam.steps(), 5);
 }
 
 #[test]
 fn fused_f32_step_matches_the_libtorch_ops_path_on_f64() {
     let target = target();
-    let (Run { params: p32, adam: mut adam32, _vs: _store32 }, Run { params: p64, adam: mut adam64, _vs: _store64 }) =
-        (run(Kind::Float), run(Kind::Double));
+    let (mut f32_run, mut f64_run) = (run(Kind::Float), run(Kind::Double));
     for _ in 0..10 {
-        backward(&p32, &target);
-        backward(&p64, &target);
-        let n32 = adam32.clip_step_and_zero(5.0, 1e-2);
-        let n64 = adam64.clip_step_and_zero(5.0, 1e-2);
+        backward(&f32_run.params, &target);
+        backward(&f64_run.params, &target);
+        let n32 = f32_run.adam.clip_step_and_zero(5.0, 1e-2);
+        let n64 = f64_run.adam.clip_step_and_zero(5.0, 1e-2);
         assert!((n32 - n64).abs() < 1e-4 * n64, "norms {n32} vs {n64}");
     }
-    for (a, b) in p32.iter().zip(&p64) {
-        assert_eq!(b.kind(), Kind::Double);
-        // Ten steps of 1e-2 each: agreement to 1e-5 is f32 rounding.
-        assert!(max_abs_diff(a, b) < 1e-5, "f32 fused vs f64 ops differ by {}", max_abs_diff(a, b));
-        assert_eq!(b.grad().abs().sum(Kind::Double).double_value(&[]), 0.0);
-    }
+    assert!(f64_run.params.iter().all(|p| p.kind() == Kind::Double));
+    // Ten steps of 1e-2 each: agreement to 1e-5 is f32 rounding.
+    assert_close_with_zeroed_grads(&f32_run.params, &f64_run.params, 1e-5, "f32 fused vs f64 ops");
 }
 
 #[test]

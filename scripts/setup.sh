@@ -133,6 +133,35 @@ else
   ln -sfn "libtorch-2.15.0-cpu" "$DEPS/libtorch"
 fi
 
+# --- zenohd 1.10.2 and the cluster tools ------------------------------------
+# The Zenoh router of multi-machine runs and of the cluster tests
+# (tests/tests/cluster_*.rs), built from crates.io with its lock file (about
+# 10 minutes on 2 cores, once; the stamp skips it after). The cluster tests
+# also need iproute2 (network namespaces, veth, bridge) and openssl
+# (scripts/cluster-certs.sh); installed here when missing and apt is there.
+ZENOHD_VERSION="1.10.2"
+ZENOHD_DIR="$DEPS/zenohd"
+if stamp_ok "$ZENOHD_DIR" "$ZENOHD_VERSION" && [ -x "$ZENOHD_DIR/bin/zenohd" ]; then
+  log "zenohd $ZENOHD_VERSION: cached"
+else
+  command -v cargo >/dev/null || { log "cargo is required to build zenohd"; exit 1; }
+  log "building zenohd $ZENOHD_VERSION (cargo install --locked into $ZENOHD_DIR)"
+  cargo install -q zenohd --version "=$ZENOHD_VERSION" --locked --force --root "$ZENOHD_DIR"
+  echo "$ZENOHD_VERSION" >"$ZENOHD_DIR/.lpnav-stamp"
+  log "zenohd $ZENOHD_VERSION: installed in $ZENOHD_DIR/bin"
+fi
+missing_pkgs=()
+command -v ip >/dev/null || missing_pkgs+=(iproute2)
+command -v openssl >/dev/null || missing_pkgs+=(openssl)
+if [ ${#missing_pkgs[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    log "installing ${missing_pkgs[*]} (apt-get)"
+    apt-get install -y -q "${missing_pkgs[@]}" >&2 || { apt-get update -q >&2 && apt-get install -y -q "${missing_pkgs[@]}" >&2; }
+  else
+    log "missing ${missing_pkgs[*]}: the cluster tests need them (install as root)"
+  fi
+fi
+
 # --- Python venv for the telemetry client example ----------------------------
 if [ "${LPNAV_PYTHON:-0}" = "1" ]; then
   PYVENV="$DEPS/pyvenv"

@@ -5,10 +5,12 @@ use std::ptr::NonNull;
 ///
 /// Every method takes the [`Model`] the data was made from; passing another
 /// model is a programming error caught by an assertion (MuJoCo would read
-/// out of bounds).
+/// out of bounds). The data remembers its model's identity
+/// ([`Model::identity`]), not its address, so a model dropped and another
+/// allocated at the same address is caught too.
 pub struct Data {
     ptr: NonNull<ffi::mjData>,
-    model: *const ffi::mjModel,
+    model_id: u64,
     nq: usize,
     nv: usize,
     nu: usize,
@@ -53,7 +55,7 @@ impl Data {
         let ptr = NonNull::new(ptr).expect("mj_makeData returned NULL (out of memory)");
         Data {
             ptr,
-            model: model.as_ptr(),
+            model_id: model.identity(),
             nq: model.nq(),
             nv: model.nv(),
             nu: model.nu(),
@@ -64,15 +66,32 @@ impl Data {
 
     #[inline]
     fn check(&self, model: &Model) {
-        assert!(std::ptr::eq(self.model, model.as_ptr()), "lpnav-mujoco: Data used with a Model it was not made from");
+        assert!(
+            self.model_id == model.identity(),
+            "lpnav-mujoco: Data used with a Model it was not made from (made from model #{}, given model #{})",
+            self.model_id,
+            model.identity()
+        );
+    }
+
+    /// The identity of the model this data was made from.
+    pub fn model_identity(&self) -> u64 {
+        self.model_id
     }
 
     pub fn raw(&self) -> &ffi::mjData {
         // SAFETY: valid for the lifetime of self.
         unsafe { self.ptr.as_ref() }
     }
-    pub fn raw_mut(&mut self) -> &mut ffi::mjData {
-        // SAFETY: exclusive borrow.
+
+    /// The C struct, for writing state in place.
+    ///
+    /// # Safety
+    /// The safe accessors trust the struct's array pointers, its arena and
+    /// stack bookkeeping and `ncon`; the caller must change none of them,
+    /// only values of the state arrays.
+    pub unsafe fn raw_mut(&mut self) -> &mut ffi::mjData {
+        // SAFETY: exclusive borrow; the caller keeps the invariants above.
         unsafe { self.ptr.as_mut() }
     }
 
@@ -186,9 +205,11 @@ impl Data {
         [s[0], s[1], s[2]]
     }
     /// Velocity of body `b` (angular then linear, 6 values), in the body's
-    /// local frame when `local`, else world-oriented.
+    /// local frame when `local`, else world-oriented. Panics if `b` is not a
+    /// body of the model (MuJoCo would index its arrays with it unchecked).
     pub fn body_velocity(&self, model: &Model, b: usize, local: bool) -> [f64; 6] {
         self.check(model);
+        assert!(b < self.nbody, "body_velocity: body {b} out of range ({} bodies)", self.nbody);
         let mut res = [0.0; 6];
         // SAFETY: matching model/data, 6-element output.
         unsafe {
@@ -222,8 +243,12 @@ impl Data {
     }
 
     /// Contact force of `contact` in its contact frame (normal first).
+    /// Panics if `contact` is not among this data's current contacts (one
+    /// kept from before a step that left fewer).
     pub fn contact_force(&self, model: &Model, contact: &Contact) -> [f64; 6] {
         self.check(model);
+        let ncon = self.raw().ncon.max(0) as usize;
+        assert!(contact.index < ncon, "contact_force: contact {} out of range ({ncon} contacts now)", contact.index);
         let mut res = [0.0; 6];
         // SAFETY: index within ncon of this data.
         unsafe { ffi::mj_contactForce(model.as_ptr(), self.ptr.as_ptr(), contact.index as i32, res.as_mut_ptr()) };

@@ -20,6 +20,9 @@
 //! # Ok::<(), lpnav_mujoco::MjError>(())
 //! ```
 //!
+//! Errors and warnings of MuJoCo itself go through [`log`] (installed by
+//! every `Model` constructor): see there for what happens on each.
+//!
 //! Thread safety: a [`Model`] is `Send + Sync` because MuJoCo only reads a
 //! model during simulation (every C function takes `const mjModel*`), and the
 //! safe layer hands out mutation only through `&mut Model`. A [`Data`] is
@@ -32,6 +35,7 @@ pub mod ffi {
 }
 
 mod data;
+pub mod log;
 mod model;
 
 pub use data::{Contact, Data, RayHit};
@@ -70,9 +74,13 @@ pub fn library_version_string() -> String {
 /// Checks that the library loaded at run time is the one the headers
 /// describe. [`Model`] constructors call this, so a mismatched
 /// `libmujoco.so` (an older install first on the loader path, say) fails
-/// with instructions instead of corrupting memory.
+/// with instructions instead of corrupting memory. It also installs lpnav's
+/// MuJoCo log handler ([`log`]): no `MUJOCO_LOG.TXT`, rate-limited warnings,
+/// and a reported abort instead of MuJoCo's silent `exit(1)` on an error.
 pub fn check_version() -> Result<(), MjError> {
-    compare_versions(library_version(), ffi::mjVERSION_HEADER as i32)
+    compare_versions(library_version(), ffi::mjVERSION_HEADER as i32)?;
+    log::install();
+    Ok(())
 }
 
 /// Number of geom groups MuJoCo knows (for ray group masks).

@@ -30,8 +30,26 @@ impl ObjType {
 }
 
 /// A compiled MuJoCo model (`mjModel`), freed on drop.
+///
+/// Each model carries an identity drawn from a process-wide counter, so a
+/// [`Data`](crate::Data) made from it can tell it from any other model,
+/// also from a new one that the allocator placed at a dropped model's address.
 pub struct Model {
     ptr: NonNull<ffi::mjModel>,
+    id: u64,
+}
+
+/// The identity of a new model; never 0 and never reused within a process.
+fn next_model_id() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(1);
+    NEXT.fetch_add(1, Ordering::Relaxed)
+}
+
+impl Model {
+    fn wrap(ptr: NonNull<ffi::mjModel>) -> Self {
+        Model { ptr, id: next_model_id() }
+    }
 }
 
 // SAFETY: see the crate docs: MuJoCo never writes to a model during
@@ -65,17 +83,25 @@ unsafe fn rows_mut<'a, T>(ptr: *mut T, n: i64, w: usize) -> &'a mut [T] {
 
 macro_rules! model_array {
     ($(#[$doc:meta])* $name:ident, $name_mut:ident, $field:ident, $count:ident, $width:expr, $t:ty) => {
+        model_array!($(#[$doc])* $name, $field, $count, $width, $t);
+        /// Writable: a parameter MuJoCo reads as a value, never as an index
+        /// or a size, so any value keeps every access in bounds.
+        pub fn $name_mut(&mut self) -> &mut [$t] {
+            let (ptr, n) = (self.raw().$field, self.raw().$count);
+            // SAFETY: MuJoCo allocates `$count * $width` entries for this
+            // field; `&mut self` gives exclusive access.
+            unsafe { rows_mut(ptr, n, $width) }
+        }
+    };
+    // Read-only: ids, addresses and type codes that MuJoCo uses to index
+    // other arrays (or dispatch tables), so a wrong value would make the C
+    // code read out of bounds.
+    ($(#[$doc:meta])* $name:ident, $field:ident, $count:ident, $width:expr, $t:ty) => {
         $(#[$doc])*
         pub fn $name(&self) -> &[$t] {
             let m = self.raw();
             // SAFETY: MuJoCo allocates `$count * $width` entries for this field.
             unsafe { rows(m.$field, m.$count, $width) }
-        }
-        pub fn $name_mut(&mut self) -> &mut [$t] {
-            let m = self.raw_mut();
-            let (ptr, n) = (m.$field, m.$count);
-            // SAFETY: as above; `&mut self` gives exclusive access.
-            unsafe { rows_mut(ptr, n, $width) }
         }
     };
 }
@@ -92,7 +118,7 @@ impl Model {
         let ptr = unsafe { ffi::mj_loadXML(c.as_ptr(), std::ptr::null(), err.as_mut_ptr(), err.len() as i32) };
         // SAFETY: MuJoCo NUL-terminates within the buffer.
         let message = unsafe { CStr::from_ptr(err.as_ptr()) }.to_string_lossy().into_owned();
-        NonNull::new(ptr).map(|ptr| Model { ptr }).ok_or_else(|| MjError::Load {
+        NonNull::new(ptr).map(Model::wrap).ok_or_else(|| MjError::Load {
             path: path.display().to_string(),
             message: if message.is_empty() { "MuJoCo gave no reason".into() } else { message },
         })
@@ -119,7 +145,7 @@ impl Model {
         let c = c_path(path)?;
         // SAFETY: valid C string, null VFS.
         let ptr = unsafe { ffi::mj_loadModel(c.as_ptr(), std::ptr::null()) };
-        NonNull::new(ptr).map(|ptr| Model { ptr }).ok_or_else(|| MjError::Load {
+        NonNull::new(ptr).map(Model::wrap).ok_or_else(|| MjError::Load {
             path: path.display().to_string(),
             message: "not a compiled MuJoCo 4.0 model (corrupt, truncated or from another version)".into(),
         })
@@ -141,7 +167,7 @@ impl Model {
     /// An independent deep copy (obstacles can then be moved per env).
     pub fn try_clone(&self) -> Option<Self> {
         // SAFETY: null destination asks MuJoCo to allocate the copy.
-        NonNull::new(unsafe { ffi::mj_copyModel(std::ptr::null_mut(), self.ptr.as_ptr()) }).map(|ptr| Model { ptr })
+        NonNull::new(unsafe { ffi::mj_copyModel(std::ptr::null_mut(), self.ptr.as_ptr()) }).map(Model::wrap)
     }
 
     pub fn as_ptr(&self) -> *const ffi::mjModel {
@@ -154,9 +180,21 @@ impl Model {
         unsafe { self.ptr.as_ref() }
     }
 
+    /// The identity [`Data`](crate::Data) checks its model against.
+    pub fn identity(&self) -> u64 {
+        self.id
+    }
+
     /// The C struct, for writing options and parameters in place.
-    pub fn raw_mut(&mut self) -> &mut ffi::mjModel {
-        // SAFETY: exclusive borrow of self.
+    ///
+    /// # Safety
+    /// The safe accessors of this model and of every [`Data`](crate::Data)
+    /// made from it trust the sizes (`nq`, `ngeom`, ...), the array pointers
+    /// and the index arrays (addresses, ids, types) of the struct. The caller
+    /// must change none of them, only values MuJoCo reads as parameters
+    /// (options, gains, sizes of geoms).
+    pub unsafe fn raw_mut(&mut self) -> &mut ffi::mjModel {
+        // SAFETY: exclusive borrow of self; the caller keeps the invariants above.
         unsafe { self.ptr.as_mut() }
     }
 
@@ -185,7 +223,8 @@ impl Model {
         self.raw().opt.timestep
     }
     pub fn set_timestep(&mut self, dt: f64) {
-        self.raw_mut().opt.timestep = dt;
+        // SAFETY: the timestep is an option, not a size or an index.
+        unsafe { self.raw_mut().opt.timestep = dt };
     }
     /// Bytes the model occupies in memory.
     pub fn size_bytes(&self) -> i64 {
@@ -219,11 +258,11 @@ impl Model {
     model_array!(/// Local bounding box (centre, half sizes), 6 per geom (broadphase).
         geom_aabb, geom_aabb_mut, geom_aabb, ngeom, 6, f64);
     model_array!(/// Geom group per geom (ray masks, contact classification).
-        geom_group, geom_group_mut, geom_group, ngeom, 1, i32);
+        geom_group, geom_group, ngeom, 1, i32);
     model_array!(/// Body id owning each geom.
-        geom_bodyid, geom_bodyid_mut, geom_bodyid, ngeom, 1, i32);
+        geom_bodyid, geom_bodyid, ngeom, 1, i32);
     model_array!(/// Geom type per geom (mjtGeom).
-        geom_type, geom_type_mut, geom_type, ngeom, 1, i32);
+        geom_type, geom_type, ngeom, 1, i32);
     model_array!(/// Contact type bits per geom.
         geom_contype, geom_contype_mut, geom_contype, ngeom, 1, i32);
     model_array!(/// Contact affinity bits per geom.
@@ -231,11 +270,11 @@ impl Model {
     model_array!(/// Geom colours, 4 per geom.
         geom_rgba, geom_rgba_mut, geom_rgba, ngeom, 4, f32);
     model_array!(/// Address of each joint's first qpos entry.
-        jnt_qposadr, jnt_qposadr_mut, jnt_qposadr, njnt, 1, i32);
+        jnt_qposadr, jnt_qposadr, njnt, 1, i32);
     model_array!(/// Address of each joint's first dof.
-        jnt_dofadr, jnt_dofadr_mut, jnt_dofadr, njnt, 1, i32);
+        jnt_dofadr, jnt_dofadr, njnt, 1, i32);
     model_array!(/// Joint type per joint (mjtJoint).
-        jnt_type, jnt_type_mut, jnt_type, njnt, 1, i32);
+        jnt_type, jnt_type, njnt, 1, i32);
     model_array!(/// Joint limits, 2 per joint.
         jnt_range, jnt_range_mut, jnt_range, njnt, 2, f64);
     model_array!(/// Actuator force limits declared on each joint, 2 per joint.
@@ -245,7 +284,7 @@ impl Model {
     model_array!(/// Body orientations relative to the parent (w, x, y, z).
         body_quat, body_quat_mut, body_quat, nbody, 4, f64);
     model_array!(/// Mocap index of each body (-1 = not a mocap body).
-        body_mocapid, body_mocapid_mut, body_mocapid, nbody, 1, i32);
+        body_mocapid, body_mocapid, nbody, 1, i32);
     model_array!(/// Mass per body.
         body_mass, body_mass_mut, body_mass, nbody, 1, f64);
     model_array!(/// Armature per dof.
@@ -253,7 +292,7 @@ impl Model {
     model_array!(/// Damping per dof.
         dof_damping, dof_damping_mut, dof_damping, nv, 1, f64);
     model_array!(/// Transmission target (joint id, unused) per actuator.
-        actuator_trnid, actuator_trnid_mut, actuator_trnid, nu, 2, i32);
+        actuator_trnid, actuator_trnid, nu, 2, i32);
     model_array!(/// Gain parameters, 10 per actuator.
         actuator_gainprm, actuator_gainprm_mut, actuator_gainprm, nu, 10, f64);
     model_array!(/// Bias parameters, 10 per actuator.

@@ -49,6 +49,10 @@ pub struct SafetyFilterConfig {
     /// Heading errors smaller than this are not "turning toward" a side, rad.
     /// 0.05 rad (3 deg): ordinary heading corrections on a straight approach.
     pub yaw_deadband_rad: f32,
+    /// A ray frame older than this stops the robot, s (fail closed, also with
+    /// `enabled = false`). 0.25: three periods of the 12 Hz sensors, so one
+    /// late frame passes while a dead sensor link halts within 0.25 s.
+    pub max_frame_age_s: f32,
 }
 
 impl Default for SafetyFilterConfig {
@@ -62,6 +66,7 @@ impl Default for SafetyFilterConfig {
             side_clearance_m: 0.5,
             yaw_damping: 0.3,
             yaw_deadband_rad: 0.05,
+            max_frame_age_s: 0.25,
         }
     }
 }
@@ -74,6 +79,7 @@ impl SafetyFilterConfig {
         check::non_negative(&format!("{prefix}.side_clearance_m"), self.side_clearance_m)?;
         check::unit_interval(&format!("{prefix}.yaw_damping"), self.yaw_damping)?;
         check::non_negative(&format!("{prefix}.yaw_deadband_rad"), self.yaw_deadband_rad)?;
+        check::positive(&format!("{prefix}.max_frame_age_s"), self.max_frame_age_s)?;
         for (name, [a, b], n) in
             [("front_rows", self.front_rows, grid.rows), ("front_cols", self.front_cols, grid.cols)]
         {
@@ -85,6 +91,29 @@ impl SafetyFilterConfig {
             }
         }
         Ok(())
+    }
+}
+
+/// Why a ray frame cannot be trusted: the filter then stops the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FrameFault {
+    /// A reading is NaN or infinite (a sensor or driver fault, not "no return").
+    NonFinite { zone: usize, value: f32 },
+    /// A reading is below 0 (normalised readings lie in [0, 1]).
+    Negative { zone: usize, value: f32 },
+    /// The newest frame is older than `max_frame_age_s`.
+    Stale { age_s: f32, max_age_s: f32 },
+}
+
+impl std::fmt::Display for FrameFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FrameFault::NonFinite { zone, value } => write!(f, "ray zone {zone} reads {value} (not finite)"),
+            FrameFault::Negative { zone, value } => write!(f, "ray zone {zone} reads {value} (negative)"),
+            FrameFault::Stale { age_s, max_age_s } => {
+                write!(f, "the newest ray frame is {age_s:.3} s old (max_frame_age_s = {max_age_s})")
+            }
+        }
     }
 }
 
@@ -123,7 +152,8 @@ impl SafetyFilter {
     }
 
     /// Nearest return of one group along its sensor axis, m; the range when
-    /// no selected zone has a return (a normalised 1 or NaN).
+    /// no selected zone has a return (a normalised 1). Invalid readings never
+    /// reach here: [`filter`](Self::filter) stops on them first.
     fn clearance(&self, zones: &[f32], mask: Option<&[bool; RAY_ZONES]>) -> f32 {
         zones
             .iter()
@@ -138,9 +168,42 @@ impl SafetyFilter {
         self.clearance(group(rays, FRONT), Some(&self.front_mask))
     }
 
-    /// Filters one command against the held normalised rays. A non-finite
-    /// command component is treated as zero (stop, go straight).
+    /// The first reason not to trust `rays`, a frame `age_s` seconds old
+    /// (NaN age counts as stale), or None.
+    pub fn frame_fault(&self, rays: &RayFrame, age_s: f32) -> Option<FrameFault> {
+        for (zone, &value) in rays.iter().enumerate() {
+            if !value.is_finite() {
+                return Some(FrameFault::NonFinite { zone, value });
+            }
+            if value < 0.0 {
+                return Some(FrameFault::Negative { zone, value });
+            }
+        }
+        let max_age_s = self.cfg.max_frame_age_s;
+        if !(age_s <= max_age_s) {
+            return Some(FrameFault::Stale { age_s, max_age_s });
+        }
+        None
+    }
+
+    /// Filters one command against the held normalised rays, taken as fresh.
+    /// A non-finite command component is treated as zero (stop, go
+    /// straight); a frame holding a NaN, infinite or negative reading stops
+    /// the robot (speed and turn 0), as [`filter_aged`](Self::filter_aged) does.
     pub fn filter(&self, cmd: Command, rays: &RayFrame) -> (Command, FilterState) {
+        self.filter_aged(cmd, rays, 0.0)
+    }
+
+    /// [`filter`](Self::filter) for a frame `age_s` seconds old: a frame older
+    /// than `max_frame_age_s`, or an invalid one, stops the robot whether or
+    /// not the filter is enabled (a blind robot does not walk). The state
+    /// then reports braking with a zero cap and zero clearance.
+    pub fn filter_aged(&self, cmd: Command, rays: &RayFrame, age_s: f32) -> (Command, FilterState) {
+        if self.frame_fault(rays, age_s).is_some() {
+            let turning = cmd.dpsi.is_finite() && cmd.dpsi != 0.0;
+            let state = FilterState { braking: true, yaw_damped: turning, speed_cap: 0.0, front_clearance: 0.0 };
+            return (Command { dpsi: 0.0, speed: 0.0 }, state);
+        }
         let speed = if cmd.speed.is_finite() { cmd.speed } else { 0.0 };
         let dpsi = if cmd.dpsi.is_finite() { cmd.dpsi } else { 0.0 };
         let front = self.front_clearance(rays);
@@ -347,6 +410,31 @@ mod tests {
     }
 
     #[test]
+    fn invalid_or_stale_frames_stop_the_robot_even_with_the_filter_off() {
+        let cmd = Command { dpsi: 0.5, speed: 1.5 };
+        for enabled in [true, false] {
+            let f = SafetyFilter::new(SafetyFilterConfig { enabled, ..Default::default() }, &RaycastGrid::default()).unwrap();
+            for (zone, bad) in [(3, f32::NAN), (70, f32::INFINITY), (150, f32::NEG_INFINITY), (5, -0.01)] {
+                let mut rays = clear_frame();
+                rays[zone] = bad;
+                let (out, st) = f.filter(cmd, &rays);
+                assert_eq!(out, Command { dpsi: 0.0, speed: 0.0 }, "zone {zone} = {bad}, enabled {enabled}");
+                assert!(st.braking && st.speed_cap == 0.0 && st.front_clearance == 0.0);
+                let fault = f.frame_fault(&rays, 0.0).expect("fault").to_string();
+                assert!(fault.contains(&format!("ray zone {zone}")), "{fault}");
+            }
+            // A clean frame passes while young, and stops once it is stale.
+            assert_eq!(f.filter_aged(cmd, &clear_frame(), 0.2).0, cmd);
+            let (out, st) = f.filter_aged(cmd, &clear_frame(), 0.3);
+            assert_eq!(out.speed, 0.0);
+            assert!(st.braking);
+            assert!(f.frame_fault(&clear_frame(), 0.3).unwrap().to_string().contains("max_frame_age_s = 0.25"));
+            assert_eq!(f.filter_aged(cmd, &clear_frame(), f32::NAN).0.speed, 0.0, "an unknown age is stale");
+            assert_eq!(f.filter_aged(cmd, &clear_frame(), f32::INFINITY).0.speed, 0.0, "no frame yet");
+        }
+    }
+
+    #[test]
     fn bad_windows_are_rejected_with_the_field_name() {
         let cfg = SafetyFilterConfig { front_cols: [4, 9], ..Default::default() };
         let e = SafetyFilter::new(cfg, &RaycastGrid::default()).unwrap_err().to_string();
@@ -354,6 +442,9 @@ mod tests {
         let cfg = SafetyFilterConfig { stop_time_s: -1.0, ..Default::default() };
         let e = SafetyFilter::new(cfg, &RaycastGrid::default()).unwrap_err().to_string();
         assert!(e.contains("safety.stop_time_s"), "{e}");
+        let cfg = SafetyFilterConfig { max_frame_age_s: 0.0, ..Default::default() };
+        let e = SafetyFilter::new(cfg, &RaycastGrid::default()).unwrap_err().to_string();
+        assert!(e.contains("safety.max_frame_age_s"), "{e}");
     }
 
     #[test]

@@ -162,10 +162,52 @@ pub struct BackboneInputs<'a> {
     pub rays: &'a [f32],
 }
 
+/// Values of o_ll ([`backbone_actor`]`().dim()`, a test keeps them equal),
+/// as a constant so the per-step length check allocates nothing.
+pub const BACKBONE_ACTOR_DIM: usize = 3 + 3 + 2 + 3 * NUM_JOINTS + 2 + 3 * RAY_ZONES;
+
+/// An input of o_ll whose length is not the layout's: a robot reporting
+/// Unitree's 35 motor slots, or fewer than the 29 joints, say.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("observation input `{field}` has {found} values, the backbone's layout expects {expected}")]
+pub struct InputLengthError {
+    /// The [`BackboneInputs`] field.
+    pub field: &'static str,
+    pub expected: usize,
+    pub found: usize,
+}
+
+/// Checks every slice of `inputs` (and `out`) against [`backbone_actor`]'s
+/// sizes. [`write_backbone_actor`] writes values by position, so a slice of
+/// another length would shift every later term or run past the vector.
+pub fn check_backbone_inputs(inputs: &BackboneInputs, out_len: usize) -> Result<(), InputLengthError> {
+    let checks: [(&'static str, usize, usize); 6] = [
+        ("joint_pos", NUM_JOINTS, inputs.joint_pos.len()),
+        ("q0", NUM_JOINTS, inputs.q0.len()),
+        ("joint_vel", NUM_JOINTS, inputs.joint_vel.len()),
+        ("last_action", NUM_JOINTS, inputs.last_action.len()),
+        ("rays", 3 * RAY_ZONES, inputs.rays.len()),
+        ("out", BACKBONE_ACTOR_DIM, out_len),
+    ];
+    for (field, expected, found) in checks {
+        // `out` may be longer (a buffer holding more than o_ll); inputs must match.
+        let ok = if field == "out" { found >= expected } else { found == expected };
+        if !ok {
+            return Err(InputLengthError { field, expected, found });
+        }
+    }
+    Ok(())
+}
+
 /// Writes o_ll in [`backbone_actor`] order into `out[..289]` and returns the
 /// number of values written. The env and the deploy runtime both call this,
-/// so training and deployment cannot disagree about the observation.
+/// so training and deployment cannot disagree about the observation. Panics
+/// on inputs of the wrong length (see [`check_backbone_inputs`], which a
+/// caller holding data from outside, a robot, runs first).
 pub fn write_backbone_actor(inputs: &BackboneInputs, out: &mut [f32]) -> usize {
+    if let Err(e) = check_backbone_inputs(inputs, out.len()) {
+        panic!("write_backbone_actor: {e}");
+    }
     let mut k = 0;
     let mut put = |v: f32| {
         out[k] = v;
@@ -184,4 +226,52 @@ pub fn write_backbone_actor(inputs: &BackboneInputs, out: &mut [f32]) -> usize {
     put(inputs.gait_phase.cos());
     inputs.rays.iter().for_each(|&v| put(v));
     k
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lpnav_proto::messages::Command;
+
+    fn inputs<'a>(joints: &'a [f64], action: &'a [f32], rays: &'a [f32]) -> BackboneInputs<'a> {
+        BackboneInputs {
+            ang_vel_body: [0.0; 3],
+            projected_gravity: [0.0, 0.0, -1.0],
+            command: Command { dpsi: 0.0, speed: 0.5 },
+            joint_pos: joints,
+            q0: joints,
+            joint_vel: joints,
+            last_action: action,
+            gait_phase: 0.0,
+            rays,
+        }
+    }
+
+    #[test]
+    fn input_lengths_are_checked_against_the_layout_by_name() {
+        assert_eq!(BACKBONE_ACTOR_DIM, backbone_actor().dim());
+        let (j29, a29, rays) = (vec![0.1; 29], vec![0.0f32; 29], vec![1.0f32; 192]);
+        let mut out = vec![0.0f32; BACKBONE_ACTOR_DIM];
+        assert_eq!(check_backbone_inputs(&inputs(&j29, &a29, &rays), out.len()), Ok(()));
+        assert_eq!(write_backbone_actor(&inputs(&j29, &a29, &rays), &mut out), BACKBONE_ACTOR_DIM);
+
+        // Unitree's LowState carries 35 motor slots; a short reading has fewer.
+        let j35 = vec![0.1; 35];
+        let e = check_backbone_inputs(&BackboneInputs { joint_pos: &j35, ..inputs(&j29, &a29, &rays) }, out.len()).unwrap_err();
+        assert_eq!(e, InputLengthError { field: "joint_pos", expected: 29, found: 35 });
+        assert!(e.to_string().contains("`joint_pos` has 35 values") && e.to_string().contains("expects 29"), "{e}");
+        let j12 = vec![0.1; 12];
+        let e = check_backbone_inputs(&BackboneInputs { joint_vel: &j12, ..inputs(&j29, &a29, &rays) }, out.len()).unwrap_err();
+        assert_eq!((e.field, e.expected, e.found), ("joint_vel", 29, 12));
+        let e = check_backbone_inputs(&inputs(&j29, &a29, &rays[..64]), out.len()).unwrap_err();
+        assert_eq!((e.field, e.found), ("rays", 64));
+        let e = check_backbone_inputs(&inputs(&j29, &a29, &rays), 100).unwrap_err();
+        assert_eq!(e.field, "out");
+        // The writer refuses rather than shifting or overrunning.
+        let r = std::panic::catch_unwind(|| {
+            let mut out = vec![0.0f32; BACKBONE_ACTOR_DIM];
+            write_backbone_actor(&BackboneInputs { joint_pos: &j35, ..inputs(&j29, &a29, &rays) }, &mut out)
+        });
+        assert!(r.is_err());
+    }
 }

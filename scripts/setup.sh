@@ -12,7 +12,8 @@
 #                               (~5.3 GB) for GPU learners
 #   LPNAV_PYTHON=1 scripts/setup.sh
 #                               also a venv with eclipse-zenoh for the Python
-#                               telemetry client
+#                               telemetry client (and the tests' mcap,
+#                               onnxruntime and Foxglove WebSocket checks)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -166,18 +167,27 @@ fi
 if [ "${LPNAV_PYTHON:-0}" = "1" ]; then
   PYVENV="$DEPS/pyvenv"
   # Pinned by version and sha256 (CPython 3.11 manylinux wheels; the zenoh
-  # wheel is abi3). --no-deps: the list is complete (lz4 and zstandard are
-  # mcap's dependencies).
+  # and protobuf wheels are abi3). --no-deps: the list is complete (lz4 and
+  # zstandard are mcap's dependencies; onnxruntime's InferenceSession needs
+  # only numpy, its other requirements serve its conversion tools).
+  # onnxruntime + numpy check `lpnav export`'s policy.onnx, PyYAML its
+  # deploy.yaml; websockets + protobuf are the Foxglove WebSocket client of
+  # the live-view test (protobuf decodes with the advertised schemas).
   PYREQ="$DEPS/pyvenv-requirements.txt"
   cat >"$PYREQ" <<'REQ'
 eclipse-zenoh==1.10.2 --hash=sha256:cd3c922c9f018568f9c7c8747f1aad81b646f5d8e98cc24bfa4aa160f35cdb96
 mcap==1.6.0 --hash=sha256:7cd37fba2cf51d033f2139ca837d2ed3024dcec3cd9f8ecdf3d4d15930df6e17
 lz4==4.4.5 --hash=sha256:75419bb1a559af00250b8f1360d508444e80ed4b26d9d40ec5b09fe7875cb989
 zstandard==0.26.0 --hash=sha256:419d5f49c3953c9b2989b2bfc105db06e7f0537546384ef0b8be158f5b24adf4
+onnxruntime==1.32.0 --hash=sha256:5a34fc4dfeb5a7b4a74c95dcba1e773d722abda720b474edf1b0c419dc6d163d
+numpy==2.4.6 --hash=sha256:89cd468399cfd2504718f0ba50e410dca55a170b61a02ad92bb18c8a65186e93
+PyYAML==6.0.5 --hash=sha256:de71486f7196b2a0300b1df9688baefd98f4795ef18d9b67d0b284a62bec6fae
+websockets==17.4 --hash=sha256:cebad8f4796248b91fc2168515e507e5cb6b663a32befd09f3b1e7920acdcb1a
+protobuf==7.37.0 --hash=sha256:b711b8fea9ed92527a2239b1fc22b6f70a05ef1d58ff602d4698e35f10b271c7
 REQ
   want=$(sha256sum "$PYREQ" | cut -d' ' -f1)
   if [ ! -f "$PYVENV/.lpnav-stamp" ] || [ "$(cat "$PYVENV/.lpnav-stamp")" != "$want" ]; then
-    log "creating python venv with eclipse-zenoh and mcap"
+    log "creating python venv (eclipse-zenoh, mcap, onnxruntime, websockets, protobuf)"
     rm -rf "$PYVENV"
     "$PY" -m venv "$PYVENV"
     "$PYVENV/bin/pip" install -q --no-deps --require-hashes --only-binary=:all: -r "$PYREQ"

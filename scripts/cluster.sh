@@ -140,9 +140,12 @@ status() {
     case "$ns" in "$PREFIX-$id-"*) ;; *) continue ;; esac
     found=1
     [ "$ns" = "$PREFIX-$id-sw" ] && { printf '%s (switch)\n' "$ns"; continue; }
-    printf '%s  %s  %s\n' "$ns" \
-      "$(ip -n "$ns" -br addr show dev eth0 2>/dev/null | awk '{print $2, $3}')" \
-      "processes: $(ip netns pids "$ns" 2>/dev/null | while read -r p; do tr '\0' ' ' </proc/"$p"/cmdline 2>/dev/null | cut -c1-60; echo -n '; '; done)"
+    local procs="" p
+    for p in $(ip netns pids "$ns" 2>/dev/null); do
+      procs+="$(tr '\0' ' ' </proc/"$p"/cmdline 2>/dev/null | cut -c1-60)(pid $p); "
+    done
+    printf '%s  %s  processes: %s\n' "$ns" \
+      "$(ip -n "$ns" -br addr show dev eth0 2>/dev/null | awk '{print $2, $3}')" "${procs:-none}"
   done
   [ $found = 1 ] || echo "no cluster \`$id\` is up"
 }

@@ -46,7 +46,8 @@ enum Command {
     },
     /// Top-down PNG of a layout with the robot's path, goal and ray returns.
     Render(render::RenderArgs),
-    /// Live view of telemetry from robots, actors or a replay (--json for lines).
+    /// Live view of telemetry from robots, actors or a replay (--json for
+    /// lines, --foxglove [--port P] to serve it to the Foxglove app).
     Telemetry {
         #[command(flatten)]
         bus: lpnav_telemetry::cli::BusArgs,
@@ -78,6 +79,9 @@ enum Command {
     Collect(lpnav_eval::collector::CollectArgs),
     /// The BC distiller process: demo chunks in, planner weights out.
     Distill(lpnav_distill::cli::DistillArgs),
+    /// Export a backbone for the G1 community's deploy (unitree_rl_mjlab):
+    /// policy.onnx (normaliser folded in, deterministic action) + deploy.yaml.
+    Export(lpnav_export::cli::ExportArgs),
     /// Stream a body-frame goal to a deployed robot (it stops when the stream ends).
     Goal(lpnav_deploy::cli::GoalArgs),
     /// Plan a layout with the A-star teacher and draw it to a PNG.
@@ -131,6 +135,7 @@ pub fn run_cli() -> Result<()> {
         }
         Command::Deploy(args) => lpnav_deploy::cli::run_deploy(&args),
         Command::Goal(args) => lpnav_deploy::cli::run_goal(&args),
+        Command::Export(args) => Ok(lpnav_export::cli::run_export(&args)?),
         Command::Distill(args) => lpnav_distill::cli::run(&args),
         Command::Eval(args) => lpnav_eval::cli::run(&args),
         Command::Collect(args) => lpnav_eval::collector::run_collect(&args).map(|_| ()),

@@ -3,6 +3,7 @@
 //! structs as its `telemetry`, `record` and `replay` subcommands).
 use crate::demo::{publish_demo, DemoOptions};
 use crate::error::TelemetryError;
+use crate::live::{serve, LiveOptions};
 use crate::record::{record, Compression, RecordOptions};
 use crate::replay::{replay, ReplayOptions};
 use crate::watch::{watch, WatchOptions};
@@ -30,6 +31,22 @@ pub struct WatchArgs {
     /// Stop after this many seconds.
     #[arg(long, value_name = "S", value_parser = seconds)]
     pub duration: Option<Duration>,
+    /// Serve the streams to the Foxglove app (WebSocket, protocol
+    /// foxglove.websocket.v1) instead of the terminal view; in the app:
+    /// Open connection -> Foxglove WebSocket -> ws://HOST:PORT.
+    #[arg(long)]
+    pub foxglove: bool,
+    /// Port of the Foxglove server (0: any free port, printed).
+    #[arg(long, value_name = "P", default_value_t = crate::live::DEFAULT_PORT, requires = "foxglove")]
+    pub port: u16,
+    /// Interface of the Foxglove server. The protocol has no authentication:
+    /// only widen this on a trusted network.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1", requires = "foxglove")]
+    pub host: String,
+    /// Obstacles to show in Foxglove (JSON or TOML LayoutSpec, e.g. the
+    /// `layout.json` that `lpnav deploy --out` writes).
+    #[arg(long, value_name = "FILE", requires = "foxglove")]
+    pub layout: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -130,8 +147,38 @@ pub fn stop_on_signals() -> Arc<AtomicBool> {
     stop
 }
 
-/// `watch`: the live view (or JSON lines), then a summary.
+/// `watch --foxglove`: the Foxglove WebSocket server until Ctrl-C or the
+/// duration, then a summary.
+pub fn run_foxglove(bus_args: &BusArgs, args: &WatchArgs) -> Result<(), TelemetryError> {
+    let bus = bus_args.open("telemetry", "telemetry-foxglove")?;
+    let stop = stop_on_signals();
+    let options = LiveOptions {
+        key_expr: args.key.clone(),
+        host: args.host.clone(),
+        port: args.port,
+        duration: args.duration,
+        obstacles: match &args.layout {
+            Some(path) => read_layout(path)?.obstacles,
+            None => Vec::new(),
+        },
+        ..Default::default()
+    };
+    let summary = serve(&bus, &options, &stop, |port| {
+        // One line on stdout that scripts (and tests) can wait for.
+        println!("lpnav-telemetry: Foxglove WebSocket server on ws://{}:{port} serving `{}` (Ctrl-C to stop)", args.host, args.key);
+        let _ = std::io::stdout().flush();
+    })?;
+    print!("{summary}");
+    bus.close()?;
+    Ok(())
+}
+
+/// `watch`: the live view (or JSON lines), then a summary; with
+/// `--foxglove`, [`run_foxglove`].
 pub fn run_watch(bus_args: &BusArgs, args: &WatchArgs) -> Result<(), TelemetryError> {
+    if args.foxglove {
+        return run_foxglove(bus_args, args);
+    }
     let bus = bus_args.open("telemetry", "telemetry-watch")?;
     let stop = stop_on_signals();
     let options = WatchOptions { key_expr: args.key.clone(), json: args.json, duration: args.duration, ..Default::default() };
@@ -224,7 +271,8 @@ pub struct Cli {
 
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {
-    /// Live view of telemetry streams (or JSON lines with --json).
+    /// Live view of telemetry streams (or JSON lines with --json, or the
+    /// Foxglove app with --foxglove).
     Watch(WatchArgs),
     /// Record to MCAP (Foxglove channels + lossless raw envelopes).
     Record(RecordArgs),

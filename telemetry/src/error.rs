@@ -18,6 +18,8 @@ pub enum TelemetryError {
     Output(std::io::Error),
     #[error("layout {path}: {reason}")]
     Layout { path: PathBuf, reason: String },
+    #[error("Foxglove WebSocket server on {address}: {reason}")]
+    Foxglove { address: String, reason: String },
     #[error("invalid option {option}: {reason}")]
     InvalidOption { option: &'static str, reason: String },
 }

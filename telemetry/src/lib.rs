@@ -1,12 +1,16 @@
 //! Watching, recording and replaying lpnav telemetry without the training
-//! stack: this crate links only `lpnav-proto`, `lpnav-bus` and `mcap` (no
+//! stack: this crate links only `lpnav-proto`, `lpnav-bus`, `mcap` and
+//! `foxglove` (no
 //! MuJoCo, no libtorch), so a laptop can follow a robot or a training run.
 //!
 //! - [`watch`]: live terminal view per stream (rate, latency, pose, commands
 //!   before/after planner and filter, filter state, mode, 8x8 ray pictures)
 //!   or JSON lines;
-//! - [`record`]: MCAP with Foxglove channels ([`foxglove`]) beside a lossless
-//!   raw channel of our envelopes, chunks flushed at least twice a second;
+//! - [`record`]: MCAP with Foxglove channels ([`foxglove`]: the `foxglove`
+//!   crate's protobuf schemas) beside a lossless raw channel of our
+//!   envelopes, chunks flushed at least twice a second;
+//! - [`live`]: the same Foxglove channels served live to the Foxglove app by
+//!   the `foxglove` crate's WebSocket server;
 //! - [`replay`]: read recordings back (also ones whose recorder was killed)
 //!   and republish them at the recorded pace;
 //! - [`demo`]: synthetic telemetry;
@@ -42,6 +46,7 @@ pub mod cli;
 pub mod demo;
 pub mod error;
 pub mod foxglove;
+pub mod live;
 pub mod rays;
 pub mod record;
 pub mod replay;

@@ -5,13 +5,16 @@
 //! | topic | schema | encoding | content |
 //! |---|---|---|---|
 //! | `<key>` | `lpnav.<Kind>` (e.g. `lpnav.Telemetry`) | `lpnav-envelope` | the received envelope bytes, unchanged (lossless; what `replay` republishes) |
-//! | `<key>/pose` | `foxglove.PoseInFrame` | `json` | base pose in `world` |
-//! | `<key>/tf` | `foxglove.FrameTransform` | `json` | `world` to `<key>/base` |
-//! | `<key>/rays` | `foxglove.PointCloud` | `json` | ray returns as points in `<key>/base` |
-//! | `<key>/scene` | `foxglove.SceneUpdate` | `json` | the goal (on change, at most 1 s apart) |
+//! | `<key>/pose` | `foxglove.PoseInFrame` | `protobuf` | base pose in `world` |
+//! | `<key>/tf` | `foxglove.FrameTransform` | `protobuf` | `world` to `<key>/base` |
+//! | `<key>/rays` | `foxglove.PointCloud` | `protobuf` | ray returns as points in `<key>/base` |
+//! | `<key>/scene` | `foxglove.SceneUpdate` | `protobuf` | the goal (on change, at most 1 s apart) |
 //!
 //! plus `/lpnav/obstacles` (`foxglove.SceneUpdate`) once, when the caller
-//! passes obstacles. Only Telemetry gets the Foxglove channels; other kinds
+//! passes obstacles. The Foxglove schemas are the `foxglove` crate's own
+//! (protobuf `FileDescriptorSet`s, schema encoding `protobuf`), the same
+//! messages the live server ([`crate::live`]) sends. Only Telemetry gets the
+//! Foxglove channels; other kinds
 //! are kept raw. Log time is the local receive time, publish time the
 //! sender's header timestamp; the raw channel's sequence is the header seq.
 //!
@@ -153,8 +156,27 @@ struct TelemetryChannels {
     tf: u16,
     rays: u16,
     scene: u16,
+    goal: GoalPacer,
+}
+
+/// Sends the goal scene when the goal moved, and at least once a second so a
+/// viewer that joins late (or seeks) still finds it.
+#[derive(Debug, Default)]
+pub(crate) struct GoalPacer {
     last_goal: Option<[f32; 2]>,
     last_goal_ns: u64,
+}
+
+impl GoalPacer {
+    /// Whether the goal scene is due at `now_ns`; if so, counts it as sent.
+    pub(crate) fn due(&mut self, goal: [f32; 2], now_ns: u64) -> bool {
+        let due = self.last_goal != Some(goal) || now_ns.saturating_sub(self.last_goal_ns) >= 1_000_000_000;
+        if due {
+            self.last_goal = Some(goal);
+            self.last_goal_ns = now_ns;
+        }
+        due
+    }
 }
 
 struct StreamChannels {
@@ -220,40 +242,43 @@ impl<W: Write + Seek> McapRecorder<W> {
         move |source| TelemetryError::Mcap { action, path: self.path.clone(), source }
     }
 
-    fn schema_id(&mut self, name: &str) -> Result<u16, TelemetryError> {
+    fn schema_id(&mut self, name: &str, encoding: &str, data: &[u8]) -> Result<u16, TelemetryError> {
         if let Some(&id) = self.schemas.get(name) {
             return Ok(id);
         }
-        let (encoding, data) = match foxglove::schema(name) {
-            Some(text) => ("jsonschema", text),
-            None => (RAW_SCHEMA_ENCODING, RAW_SCHEMA_TEXT.to_string()),
-        };
         let id = self
             .writer
-            .add_schema(name, encoding, data.as_bytes())
+            .add_schema(name, encoding, data)
             .map_err(|source| TelemetryError::Mcap { action: "adding a schema", path: self.path.clone(), source })?;
         self.schemas.insert(name.to_string(), id);
         Ok(id)
     }
 
-    fn channel(&mut self, schema: &str, topic: &str, encoding: &str) -> Result<u16, TelemetryError> {
-        let schema_id = self.schema_id(schema)?;
+    fn add_channel(&mut self, schema_id: u16, topic: &str, encoding: &str) -> Result<u16, TelemetryError> {
         self.writer
             .add_channel(schema_id, topic, encoding, &BTreeMap::new())
             .map_err(|source| TelemetryError::Mcap { action: "adding a channel", path: self.path.clone(), source })
     }
 
+    /// A protobuf channel with the SDK's schema of `T`.
+    fn foxglove_channel<T: ::foxglove::Encode>(&mut self, topic: &str) -> Result<u16, TelemetryError> {
+        let schema = foxglove::schema_of::<T>();
+        let schema_id = self.schema_id(&schema.name, &schema.encoding, &schema.data)?;
+        self.add_channel(schema_id, topic, foxglove::MESSAGE_ENCODING)
+    }
+
     fn stream(&mut self, key: &str, kind: MessageKind) -> Result<&mut StreamChannels, TelemetryError> {
+        use ::foxglove::messages::{FrameTransform, PointCloud, PoseInFrame, SceneUpdate};
         if !self.streams.contains_key(key) {
-            let raw = self.channel(&raw_schema_name(kind), key, RAW_MESSAGE_ENCODING)?;
+            let schema_id = self.schema_id(&raw_schema_name(kind), RAW_SCHEMA_ENCODING, RAW_SCHEMA_TEXT.as_bytes())?;
+            let raw = self.add_channel(schema_id, key, RAW_MESSAGE_ENCODING)?;
             let telemetry = if kind == MessageKind::Telemetry {
                 Some(TelemetryChannels {
-                    pose: self.channel(foxglove::POSE_IN_FRAME, &format!("{key}/pose"), "json")?,
-                    tf: self.channel(foxglove::FRAME_TRANSFORM, &format!("{key}/tf"), "json")?,
-                    rays: self.channel(foxglove::POINT_CLOUD, &format!("{key}/rays"), "json")?,
-                    scene: self.channel(foxglove::SCENE_UPDATE, &format!("{key}/scene"), "json")?,
-                    last_goal: None,
-                    last_goal_ns: 0,
+                    pose: self.foxglove_channel::<PoseInFrame>(&format!("{key}/pose"))?,
+                    tf: self.foxglove_channel::<FrameTransform>(&format!("{key}/tf"))?,
+                    rays: self.foxglove_channel::<PointCloud>(&format!("{key}/rays"))?,
+                    scene: self.foxglove_channel::<SceneUpdate>(&format!("{key}/scene"))?,
+                    goal: GoalPacer::default(),
                 })
             } else {
                 None
@@ -271,10 +296,10 @@ impl<W: Write + Seek> McapRecorder<W> {
         self.writer.write_to_known_channel(&header, data).map_err(self.mcap_err("writing a message"))
     }
 
-    fn put_json(&mut self, channel_id: u16, log_time: u64, publish_time: u64, value: &serde_json::Value) -> Result<(), TelemetryError> {
+    fn put_foxglove<T: ::foxglove::Encode>(&mut self, channel_id: u16, log_time: u64, publish_time: u64, msg: &T) -> Result<(), TelemetryError> {
         self.summary.derived_messages += 1;
         let seq = self.summary.derived_messages as u32;
-        self.put(channel_id, seq, log_time, publish_time, value.to_string().as_bytes())
+        self.put(channel_id, seq, log_time, publish_time, &foxglove::encode(msg))
     }
 
     fn log_once(&mut self, class: &'static str, text: String) {
@@ -298,8 +323,8 @@ impl<W: Write + Seek> McapRecorder<W> {
         if !self.obstacles_written && !self.obstacles.is_empty() {
             self.obstacles_written = true;
             let scene = foxglove::obstacle_scene(&self.obstacles, sample.received_ns);
-            let id = self.channel(foxglove::SCENE_UPDATE, OBSTACLES_TOPIC, "json")?;
-            self.put_json(id, sample.received_ns, sample.received_ns, &scene)?;
+            let id = self.foxglove_channel::<::foxglove::messages::SceneUpdate>(OBSTACLES_TOPIC)?;
+            self.put_foxglove(id, sample.received_ns, sample.received_ns, &scene)?;
         }
         let (log_time, publish_time) = (sample.received_ns, header.timestamp_ns);
         let raw_id = self.stream(&sample.key, kind)?.raw;
@@ -320,24 +345,19 @@ impl<W: Write + Seek> McapRecorder<W> {
     }
 
     fn write_foxglove(&mut self, key: &str, t: &Telemetry, log_time: u64, stamp: u64) -> Result<(), TelemetryError> {
-        let base_frame = format!("{key}/base");
         let (pose, tf, rays, scene, goal_due) = {
             let Some(ch) = self.stream(key, MessageKind::Telemetry)?.telemetry.as_mut() else {
                 return Ok(());
             };
-            let due = ch.last_goal != Some(t.goal_world) || log_time.saturating_sub(ch.last_goal_ns) >= 1_000_000_000;
-            if due {
-                ch.last_goal = Some(t.goal_world);
-                ch.last_goal_ns = log_time;
-            }
+            let due = ch.goal.due(t.goal_world, log_time);
             (ch.pose, ch.tf, ch.rays, ch.scene, due)
         };
-        self.put_json(pose, log_time, stamp, &foxglove::pose_in_frame(t, stamp))?;
-        self.put_json(tf, log_time, stamp, &foxglove::frame_transform(t, stamp, &base_frame))?;
-        let cloud = foxglove::point_cloud(t, stamp, &base_frame, &self.rays);
-        self.put_json(rays, log_time, stamp, &cloud)?;
-        if goal_due {
-            self.put_json(scene, log_time, stamp, &foxglove::goal_scene(t, stamp, key))?;
+        let derived = foxglove::derive(t, stamp, key, &self.rays, goal_due);
+        self.put_foxglove(pose, log_time, stamp, &derived.pose)?;
+        self.put_foxglove(tf, log_time, stamp, &derived.tf)?;
+        self.put_foxglove(rays, log_time, stamp, &derived.rays)?;
+        if let Some(scene_msg) = &derived.scene {
+            self.put_foxglove(scene, log_time, stamp, scene_msg)?;
         }
         Ok(())
     }

@@ -1,0 +1,3 @@
+fn main() {
+    lpnav_build::emit_runpath();
+}

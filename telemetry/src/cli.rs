@@ -31,8 +31,8 @@ pub struct WatchArgs {
     /// Stop after this many seconds.
     #[arg(long, value_name = "S", value_parser = seconds)]
     pub duration: Option<Duration>,
-    /// Serve the streams to the Foxglove app (WebSocket, protocol
-    /// foxglove.websocket.v1) instead of the terminal view; in the app:
+    /// Serve the streams to the Foxglove app (WebSocket, Foxglove's v1
+    /// protocol, subprotocol foxglove.sdk.v1) instead of the terminal view; in the app:
     /// Open connection -> Foxglove WebSocket -> ws://HOST:PORT.
     #[arg(long)]
     pub foxglove: bool,

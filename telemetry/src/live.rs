@@ -1,5 +1,8 @@
 //! Live Foxglove: lpnav telemetry from Zenoh, served to the Foxglove app by
-//! the `foxglove` crate's WebSocket server (protocol `foxglove.websocket.v1`).
+//! the `foxglove` crate's WebSocket server. Foxglove's v1 WebSocket protocol:
+//! the 0.30 server negotiates it as subprotocol `foxglove.sdk.v1` (or
+//! `foxglove.sdk.v1.1`) and refuses a client that offers only the older name
+//! `foxglove.websocket.v1` (HTTP 400, measured with a Python client).
 //!
 //! Every Telemetry stream `<key>` becomes the channels the recorder writes
 //! to MCAP ([`crate::record`]): `<key>/pose` (`foxglove.PoseInFrame`),

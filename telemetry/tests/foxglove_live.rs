@@ -1,7 +1,8 @@
 //! The Foxglove live view (`lpnav-telemetry --connect EP watch --foxglove`,
 //! the binary a laptop runs) against a real Foxglove WebSocket client: a
 //! Python `websockets` client (project venv, pinned in scripts/setup.sh)
-//! speaking `foxglove.websocket.v1` sees the channel advertisements with the
+//! speaking Foxglove's v1 protocol (negotiated as `foxglove.sdk.v1`, the name
+//! the foxglove 0.30 server accepts) sees the channel advertisements with the
 //! SDK's protobuf schemas, subscribes to the pose and ray channels, and
 //! decodes the messages (protobuf, from the advertised descriptors) at the
 //! published rate. Skips with a notice when the venv is absent.
@@ -65,6 +66,7 @@ fn a_foxglove_websocket_client_decodes_pose_and_rays_at_the_published_rate() {
     let v: serde_json::Value = serde_json::from_slice(&client.stdout).expect("client json");
     println!("client ran {:.1} s, {sent} telemetry messages published", started.elapsed().as_secs_f64());
 
+    assert_eq!(v["subprotocol"], "foxglove.sdk.v1", "the v1 protocol with inline schemas");
     // Every channel of the stream advertised with the SDK's protobuf schema.
     let advertised: Vec<Vec<String>> = serde_json::from_value(v["advertised"].clone()).expect("advertised");
     for (suffix, schema) in [

@@ -1,5 +1,6 @@
-"""A Foxglove WebSocket client (protocol foxglove.websocket.v1) written
-from the protocol's specification: connects, reads the server's channel
+"""A Foxglove WebSocket client written from the v1 protocol's
+specification (serverInfo, advertise with inline schemas, subscribe, binary
+MessageData): connects, reads the server's channel
 advertisements, subscribes to the pose and ray channels of one stream,
 decodes each message with protobuf classes built from the advertised
 schemas (FileDescriptorSets), and prints one JSON summary.
@@ -20,8 +21,12 @@ wanted = {f"{key}/pose": 1, f"{key}/rays": 2}
 channels = {}
 server_info = None
 
-with connect(url, subprotocols=["foxglove.websocket.v1"], open_timeout=10, max_size=None) as ws:
-    assert ws.subprotocol == "foxglove.websocket.v1", ws.subprotocol
+# The foxglove crate 0.30 negotiates the v1 protocol as `foxglove.sdk.v1`
+# (its newer `v1.1` references a schema table instead of inline schemas);
+# it refuses a client offering only the older name `foxglove.websocket.v1`
+# with HTTP 400. Offer both v1 names; the server picks.
+with connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], open_timeout=10, max_size=None) as ws:
+    negotiated = ws.subprotocol
     deadline = time.monotonic() + 20
     # Advertisements come when the server's channels appear (the first
     # telemetry of a stream); wait for both wanted topics.
@@ -89,7 +94,7 @@ with connect(url, subprotocols=["foxglove.websocket.v1"], open_timeout=10, max_s
                     "point_stride": m.point_stride, "fields": [f.name for f in m.fields], "bytes": len(m.data)}
         received[topic].append(item)
 
-out = {"server_name": server_info and server_info.get("name"),
+out = {"server_name": server_info and server_info.get("name"), "subprotocol": negotiated,
        "advertised": sorted([c["topic"], c["schemaName"], c["encoding"], c.get("schemaEncoding") or ""] for c in channels.values()),
        "streams": {}}
 for topic, items in received.items():

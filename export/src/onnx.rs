@@ -121,11 +121,22 @@ impl Graph {
         Ok(self.constant_f32(name, shape, &tensor.to_f32_vec()))
     }
 
-    /// `Gemm(x, W, b, transB = 1)` with the linear layer `prefix`.
+    /// A bias, when the layer has one (the backbone's ray encoder may be
+    /// built without biases).
+    fn bias(&mut self, state: &StateDict, name: &str, size: usize) -> Result<Option<String>, ExportError> {
+        match state.get(name) {
+            Some(_) => self.weight(state, name, &[size]).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// `Gemm(x, W[, b], transB = 1)` with the linear layer `prefix`.
     fn linear(&mut self, state: &StateDict, x: &str, prefix: &str, out: usize, inp: usize) -> Result<String, ExportError> {
         let w = self.weight(state, &format!("{prefix}.weight"), &[out, inp])?;
-        let b = self.weight(state, &format!("{prefix}.bias"), &[out])?;
-        Ok(self.node("Gemm", &format!("{prefix}.gemm"), &[x, &w, &b], vec![int("transB", 1)]))
+        let mut inputs = vec![x.to_string(), w];
+        inputs.extend(self.bias(state, &format!("{prefix}.bias"), out)?);
+        let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
+        Ok(self.node("Gemm", &format!("{prefix}.gemm"), &inputs, vec![int("transB", 1)]))
     }
 
     fn elu(&mut self, x: &str) -> String {
@@ -164,12 +175,18 @@ pub fn backbone_model(net: &BackboneActorCritic, doc: &str, metadata: &[(String,
     let rays = g.node("Slice", "rays", &[INPUT, &r_start, &r_end, &axis1], vec![]);
     let image_shape = g.constant_i64("rays.image_shape", &[-1, 1, grid.rows as i64, grid.cols as i64]);
     let mut x = g.node("Reshape", "rays.images", &[&rays, &image_shape], vec![]);
+    // An encoder configured for proximity input sees 1 - rho (read from the
+    // config JSON the weights carry, so older configs without the field work).
+    if proximity_input(net) {
+        let one = g.constant_f32("rays.one", &[], &[1.0]);
+        x = g.node("Sub", "rays.proximity", &[&one, &x], vec![]);
+    }
     let (mut rows, mut cols, mut channels) = (grid.rows, grid.cols, 1usize);
     let (k, pad) = (enc.kernel, enc.padding);
     for (i, (&out_c, &stride)) in enc.channels.iter().zip(&enc.strides).enumerate() {
         let prefix = format!("actor.encoder.conv{i}");
         let w = g.weight(&state, &format!("{prefix}.weight"), &[out_c, channels, k, k])?;
-        let b = g.weight(&state, &format!("{prefix}.bias"), &[out_c])?;
+        let b = g.bias(&state, &format!("{prefix}.bias"), out_c)?;
         let attrs = vec![
             ints("kernel_shape", &[k as i64, k as i64]),
             ints("strides", &[stride as i64, stride as i64]),
@@ -177,7 +194,9 @@ pub fn backbone_model(net: &BackboneActorCritic, doc: &str, metadata: &[(String,
             ints("dilations", &[1, 1]),
             int("group", 1),
         ];
-        let conv = g.node("Conv", &format!("{prefix}.conv"), &[&x, &w, &b], attrs);
+        let mut inputs = vec![x.as_str(), w.as_str()];
+        inputs.extend(b.as_deref());
+        let conv = g.node("Conv", &format!("{prefix}.conv"), &inputs, attrs);
         x = g.elu(&conv);
         rows = (rows + 2 * pad - k) / stride + 1;
         cols = (cols + 2 * pad - k) / stride + 1;
@@ -221,6 +240,15 @@ pub fn backbone_model(net: &BackboneActorCritic, doc: &str, metadata: &[(String,
         graph: Some(graph),
         metadata_props: metadata.iter().map(|(k, v)| StringStringEntryProto { key: k.clone(), value: v.clone() }).collect(),
     })
+}
+
+/// Whether the actor's ray encoder takes proximity `1 - rho` (field
+/// `encoder.proximity_input` of the network's config; absent: no).
+fn proximity_input(net: &BackboneActorCritic) -> bool {
+    serde_json::from_str::<serde_json::Value>(&net.config_json())
+        .ok()
+        .and_then(|v| v["encoder"]["proximity_input"].as_bool())
+        .unwrap_or(false)
 }
 
 /// The serialized model.

@@ -33,6 +33,13 @@ fn rollout_network(cfg: &EnvConfig) -> (BackboneActorCritic, Vec<f32>) {
     tch::manual_seed(11);
     let config = BackboneConfig { obs_layout: lpnav_deploy::weights::runtime_layout(), ..Default::default() };
     let mut net = BackboneActorCritic::new(config, Device::Cpu).expect("network");
+    // Larger action means than a fresh network's (its output layer may start
+    // scaled down to ~0.01): the comparison must see actions of useful size.
+    let mut state = net.state_dict().expect("state");
+    let mean = state.get("actor.mean.weight").expect("mean weight").clone();
+    let scaled: Vec<f32> = mean.to_f32_vec().iter().map(|w| w * 50.0).collect();
+    state.insert("actor.mean.weight", lpnav_model::HostTensor::f32(mean.shape.clone(), scaled));
+    net.load_state_dict(&state).expect("load scaled");
     let model = lpnav_sim::scene::load_training_model(cfg.obstacle_pool, &lpnav_sim::scene::default_cache_dir())
         .expect("training model");
     let mut env = VecEnv::new(&model, cfg, 1).expect("env");
@@ -110,12 +117,20 @@ fn onnxruntime_gives_tchs_actions_and_deploy_yaml_has_the_sims_tables() {
     assert_eq!(names.len(), 29);
     lpnav_deploy::unitree::check_motor_order(&names).expect("Unitree motor order");
     assert_eq!(d["joint_ids_map"], serde_json::json!((0..29).collect::<Vec<_>>()));
-    assert_eq!(floats(&d["stiffness"]), tables.stiffness);
-    assert_eq!(floats(&d["damping"]), tables.damping);
-    assert_eq!(floats(&d["default_joint_pos"]), tables.default_joint_pos);
+    // serde_json's default float parser may be 1 ulp off (no float_roundtrip):
+    // equal to 1e-12 relative is equal here.
+    let same = |what: &str, got: Vec<f64>, want: &[f64]| {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!((g - w).abs() <= 1e-12 * w.abs().max(1.0), "{what}[{i}]: {g} in deploy.yaml, {w} in the sim");
+        }
+    };
+    same("stiffness", floats(&d["stiffness"]), &tables.stiffness);
+    same("damping", floats(&d["damping"]), &tables.damping);
+    same("default_joint_pos", floats(&d["default_joint_pos"]), &tables.default_joint_pos);
     let action = &d["actions"]["JointPositionAction"];
-    assert_eq!(floats(&action["scale"]), tables.action_scale);
-    assert_eq!(floats(&action["offset"]), tables.default_joint_pos);
+    same("scale", floats(&action["scale"]), &tables.action_scale);
+    same("offset", floats(&action["offset"]), &tables.default_joint_pos);
     assert_eq!(d["step_dt"].as_f64(), Some(cfg.physics_dt * f64::from(cfg.decimation)));
     assert_eq!(d["sim_dt"].as_f64(), Some(cfg.physics_dt));
     assert_eq!(d["decimation"].as_u64(), Some(u64::from(cfg.decimation)));

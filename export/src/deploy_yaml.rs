@@ -106,7 +106,12 @@ impl DeployYaml {
                 name: t.name.into(),
                 size: t.size,
                 doc: t.doc.into(),
-                params: if t.name == "gait_phase" { vec![("period".into(), f64::from(env.gait_period_s))] } else { vec![] },
+                // The f32 setting's own shortest decimal (0.8, not 0.800000011920929).
+                params: if t.name == "gait_phase" {
+                    vec![("period".into(), env.gait_period_s.to_string().parse().unwrap_or(f64::from(env.gait_period_s)))]
+                } else {
+                    vec![]
+                },
             })
             .collect();
         Ok(Self {

@@ -143,7 +143,7 @@ fn onnxruntime_gives_tchs_actions_and_deploy_yaml_has_the_sims_tables() {
         assert_eq!(entry["size"].as_u64(), Some(t.size as u64), "{}", t.name);
         assert_eq!(entry["scale"].as_array().map(Vec::len), Some(t.size), "{}", t.name);
     }
-    assert_eq!(terms["gait_phase"]["params"]["period"].as_f64(), Some(f64::from(cfg.gait_period_s)));
+    assert_eq!(terms["gait_phase"]["params"]["period"].as_f64().map(|p| p as f32), Some(cfg.gait_period_s));
     assert_eq!(d["policy"]["input"], "obs");
     assert_eq!(d["policy"]["output"], "actions");
     assert_eq!(d["policy"]["opset"].as_i64(), Some(lpnav_export::onnx::OPSET));

@@ -1,26 +1,24 @@
 //! `episodes.csv`: one row per episode record with every field of its
 //! [`EpisodeResult`] and what the report derived from it (success, the
 //! task/seed budget, on-time, late, BARN score), so a spreadsheet or pandas
-//! can recompute any table. Written by hand (RFC 4180 quoting) because the
-//! workspace has no CSV crate and the format is small.
+//! can recompute any table. Rows are [`EpisodeRow`]s written by the `csv`
+//! crate (RFC 4180 quoting); the header is the row's field names.
 //!
 //! ```
-//! use lpnav_report::csv::csv_field;
+//! use lpnav_report::csv::{episode_csv_header, EPISODE_CSV_COLUMNS};
 //!
-//! assert_eq!(csv_field("Ours (DR) NoPP"), "Ours (DR) NoPP");
-//! assert_eq!(csv_field("g1, \"lab\""), "\"g1, \"\"lab\"\"\"");
+//! assert_eq!(episode_csv_header(), EPISODE_CSV_COLUMNS);
 //! ```
-use std::borrow::Cow;
 use std::collections::BTreeMap;
-use std::fmt::Write;
 
-use lpnav_nav::metrics::EpisodeResult;
+use serde::{Deserialize, Serialize};
 
 use crate::calibration::Calibration;
 use crate::error::ReportError;
 use crate::record::{EpisodeRecord, Task};
 
-/// The header, in the stable column order of every row.
+/// The header, in the stable column order of every row (the fields of
+/// [`EpisodeRow`]; a test keeps the two equal).
 pub const EPISODE_CSV_COLUMNS: [&str; 25] = [
     "task",
     "condition",
@@ -49,50 +47,81 @@ pub const EPISODE_CSV_COLUMNS: [&str; 25] = [
     "barn_score",
 ];
 
-/// Quotes a field when it holds a comma, a quote, a line break or edge
-/// whitespace (which some readers would trim); quotes inside are doubled.
-pub fn csv_field(s: &str) -> Cow<'_, str> {
-    let needs = s.contains([',', '"', '\n', '\r']) || s.starts_with(' ') || s.ends_with(' ');
-    if needs {
-        Cow::Owned(format!("\"{}\"", s.replace('"', "\"\"")))
-    } else {
-        Cow::Borrowed(s)
+/// One line of `episodes.csv`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    pub task: String,
+    pub condition: String,
+    pub condition_key: String,
+    pub seed: u64,
+    pub episode: u32,
+    pub body: String,
+    pub reached: bool,
+    pub reached_first_approach: bool,
+    pub episode_time_s: f32,
+    pub path_length_m: f32,
+    pub objective_length_m: f32,
+    pub commanded_speed_mps: f32,
+    pub t0_s: f32,
+    pub d_eff_m: f32,
+    pub overhead_s: f32,
+    pub sustained_braking: bool,
+    pub contact_brush: bool,
+    pub any_brush: bool,
+    pub hard_collision: bool,
+    pub spl: f32,
+    pub success: bool,
+    pub budget_m: f32,
+    pub on_time: bool,
+    pub late: bool,
+    pub barn_score: f32,
+}
+
+impl EpisodeRow {
+    /// The row of `r` under its task/seed's on-time budget.
+    pub fn new(r: &EpisodeRecord, budget_m: f32) -> Self {
+        let e = &r.result;
+        let on_time = e.on_time(budget_m);
+        Self {
+            task: r.task.key().to_string(),
+            condition: r.condition.display(),
+            condition_key: r.condition.key(),
+            seed: r.seed,
+            episode: r.episode,
+            body: r.body.clone(),
+            reached: e.reached,
+            reached_first_approach: e.reached_first_approach,
+            episode_time_s: e.episode_time_s,
+            path_length_m: e.path_length_m,
+            objective_length_m: e.objective_length_m,
+            commanded_speed_mps: e.commanded_speed_mps,
+            t0_s: e.t0_s,
+            d_eff_m: e.d_eff_m,
+            overhead_s: e.overhead_s,
+            sustained_braking: e.sustained_braking,
+            contact_brush: e.contact_brush,
+            any_brush: e.any_brush,
+            hard_collision: e.hard_collision,
+            spl: e.spl,
+            success: e.success(),
+            budget_m,
+            on_time,
+            // Late as T-rel late counts it: reached, but not on time.
+            late: e.reached && !on_time,
+            barn_score: e.barn_score(),
+        }
     }
 }
 
-/// One row's fields, in [`EPISODE_CSV_COLUMNS`] order.
-fn row_fields(r: &EpisodeRecord, budget_m: f32) -> Vec<String> {
-    let e: &EpisodeResult = &r.result;
-    let on_time = e.on_time(budget_m);
-    // Late as T-rel late counts it: reached, but not on time.
-    let late = e.reached && !on_time;
-    vec![
-        r.task.key().to_string(),
-        r.condition.display(),
-        r.condition.key(),
-        r.seed.to_string(),
-        r.episode.to_string(),
-        r.body.clone(),
-        e.reached.to_string(),
-        e.reached_first_approach.to_string(),
-        e.episode_time_s.to_string(),
-        e.path_length_m.to_string(),
-        e.objective_length_m.to_string(),
-        e.commanded_speed_mps.to_string(),
-        e.t0_s.to_string(),
-        e.d_eff_m.to_string(),
-        e.overhead_s.to_string(),
-        e.sustained_braking.to_string(),
-        e.contact_brush.to_string(),
-        e.any_brush.to_string(),
-        e.hard_collision.to_string(),
-        e.spl.to_string(),
-        e.success().to_string(),
-        budget_m.to_string(),
-        on_time.to_string(),
-        late.to_string(),
-        e.barn_score().to_string(),
-    ]
+/// The header the `csv` crate writes for [`EpisodeRow`] (its field names).
+pub fn episode_csv_header() -> Vec<String> {
+    let mut w = ::csv::Writer::from_writer(Vec::new());
+    if w.serialize(EpisodeRow::default()).is_err() {
+        return Vec::new();
+    }
+    let bytes = w.into_inner().unwrap_or_default();
+    let mut reader = ::csv::Reader::from_reader(bytes.as_slice());
+    reader.headers().map(|h| h.iter().map(str::to_string).collect()).unwrap_or_default()
 }
 
 /// The CSV text: a header and one row per record, in record order. Every
@@ -101,17 +130,28 @@ pub fn episodes_csv(
     records: &[EpisodeRecord],
     calibration: &BTreeMap<(Task, u64), Calibration>,
 ) -> Result<String, ReportError> {
-    let mut out = String::with_capacity(records.len() * 200);
-    out.push_str(&EPISODE_CSV_COLUMNS.join(","));
-    out.push('\n');
+    let mut w = ::csv::Writer::from_writer(Vec::with_capacity(records.len() * 200));
+    let csv_error = |e: ::csv::Error| ReportError::Csv { reason: e.to_string() };
+    if records.is_empty() {
+        w.write_record(EPISODE_CSV_COLUMNS).map_err(csv_error)?;
+    }
     for r in records {
         let cal =
             calibration.get(&(r.task, r.seed)).ok_or(ReportError::MissingCalibration { task: r.task, seed: r.seed })?;
-        let fields = row_fields(r, cal.budget_m);
-        let line: Vec<Cow<str>> = fields.iter().map(|f| csv_field(f)).collect();
-        let _ = writeln!(out, "{}", line.join(","));
+        w.serialize(EpisodeRow::new(r, cal.budget_m)).map_err(csv_error)?;
     }
-    Ok(out)
+    let bytes = w.into_inner().map_err(|e| ReportError::Csv { reason: e.to_string() })?;
+    String::from_utf8(bytes).map_err(|e| ReportError::Csv { reason: e.to_string() })
+}
+
+/// Reads `episodes.csv` text back into rows, naming the line that does not
+/// parse.
+pub fn read_episodes_csv(text: &str) -> Result<Vec<EpisodeRow>, ReportError> {
+    let mut reader = ::csv::Reader::from_reader(text.as_bytes());
+    reader
+        .deserialize()
+        .map(|row| row.map_err(|e| ReportError::Csv { reason: e.to_string() }))
+        .collect()
 }
 
 #[cfg(test)]
@@ -121,33 +161,27 @@ mod tests {
     use crate::record::{Condition, PlannerMode, Variant};
     use crate::testutil::{record, result};
 
-    /// Splits one CSV line, honouring quotes (enough for the test rows).
-    fn split(line: &str) -> Vec<String> {
-        let mut fields = vec![String::new()];
-        let mut quoted = false;
-        let mut chars = line.chars().peekable();
-        while let Some(c) = chars.next() {
-            match (c, quoted) {
-                ('"', true) if chars.peek() == Some(&'"') => {
-                    chars.next();
-                    fields.last_mut().unwrap().push('"');
-                }
-                ('"', _) => quoted = !quoted,
-                (',', false) => fields.push(String::new()),
-                (c, _) => fields.last_mut().unwrap().push(c),
-            }
-        }
-        fields
+    #[test]
+    fn the_header_is_the_row_struct() {
+        assert_eq!(episode_csv_header(), EPISODE_CSV_COLUMNS);
     }
 
     #[test]
     fn quoting_follows_rfc_4180() {
-        assert_eq!(csv_field("plain"), "plain");
-        assert_eq!(csv_field("a,b"), "\"a,b\"");
-        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
-        assert_eq!(csv_field("two\nlines"), "\"two\nlines\"");
-        assert_eq!(csv_field(" padded"), "\" padded\"");
-        assert_eq!(csv_field(""), "");
+        let mut recs = vec![record(Task::Indoor, Condition::T1, 0, 0, result(20.0, true))];
+        let cal = calibrate(&recs, 0.98).unwrap();
+        for (body, quoted) in [
+            ("plain", "plain"),
+            ("a,b", "\"a,b\""),
+            ("say \"hi\"", "\"say \"\"hi\"\"\"\""),
+            ("two\nlines", "\"two\nlines\""),
+            ("", ""),
+        ] {
+            recs[0].body = body.into();
+            let text = episodes_csv(&recs, &cal).unwrap();
+            assert!(text.contains(&format!(",{quoted},")), "{body:?} -> {text}");
+            assert_eq!(read_episodes_csv(&text).unwrap()[0].body, body, "round trip of {body:?}");
+        }
     }
 
     #[test]
@@ -160,21 +194,22 @@ mod tests {
         recs.push(odd);
         let cal = calibrate(&recs, 0.98).unwrap();
         let text = episodes_csv(&recs, &cal).unwrap();
-        let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(lines.len(), recs.len() + 1);
-        let header = split(lines[0]);
+        let mut reader = ::csv::Reader::from_reader(text.as_bytes());
+        let header: Vec<String> = reader.headers().unwrap().iter().map(str::to_string).collect();
         assert_eq!(header, EPISODE_CSV_COLUMNS.to_vec());
+        let lines: Vec<::csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
+        assert_eq!(lines.len(), recs.len());
         // Every serialised EpisodeResult field has a column, so a new field
         // in the contract cannot silently go missing from the CSV.
         let json = serde_json::to_value(recs[0].result).unwrap();
         for key in json.as_object().unwrap().keys() {
             assert!(header.contains(key), "EpisodeResult field {key} is not in the CSV");
         }
-        for line in &lines[1..] {
-            assert_eq!(split(line).len(), header.len(), "{line}");
+        for line in &lines {
+            assert_eq!(line.len(), header.len(), "{line:?}");
         }
-        let last = split(lines[6]);
-        let col = |name: &str| last[header.iter().position(|h| h == name).unwrap()].clone();
+        let last = &lines[5];
+        let col = |name: &str| last[header.iter().position(|h| h == name).unwrap()].to_string();
         assert_eq!(col("body"), "g1, \"lab\"");
         assert_eq!(col("condition"), "Ours (DR) NoPP");
         assert_eq!(col("condition_key"), "planner/dr/full");
@@ -182,7 +217,10 @@ mod tests {
         // Budget: h = 4 * 0.98 = 3.92 -> 23 + 0.92 = 23.92; d_eff 30 is late.
         assert!((col("budget_m").parse::<f32>().unwrap() - 23.92).abs() < 1e-4);
         assert_eq!((col("on_time").as_str(), col("late").as_str(), col("success").as_str()), ("false", "true", "true"));
-        assert_eq!(col("d_eff_m"), "30");
+        assert_eq!(col("d_eff_m").parse::<f32>().unwrap(), 30.0);
+        // And the rows read back as written.
+        let rows = read_episodes_csv(&text).unwrap();
+        assert_eq!(rows, recs.iter().map(|r| EpisodeRow::new(r, rows[0].budget_m)).collect::<Vec<_>>());
     }
 
     #[test]
@@ -190,5 +228,15 @@ mod tests {
         let recs = vec![record(Task::Indoor, Condition::R1, 4, 0, result(20.0, true))];
         let err = episodes_csv(&recs, &BTreeMap::new()).unwrap_err();
         assert!(err.to_string().contains("Indoor") && err.to_string().contains("seed 4"), "{err}");
+    }
+
+    #[test]
+    fn a_bad_row_names_its_line() {
+        let mut w = ::csv::WriterBuilder::new().flexible(true).from_writer(Vec::new());
+        w.write_record(EPISODE_CSV_COLUMNS).unwrap();
+        w.write_record(["indoor", "R1", "r1", "zero", "0"]).unwrap();
+        let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
+        let err = read_episodes_csv(&text).unwrap_err().to_string();
+        assert!(err.contains("line 2") || err.contains("record 1"), "{err}");
     }
 }

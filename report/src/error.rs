@@ -33,6 +33,10 @@ pub enum ReportError {
     /// A metric computation failed; `context` says for which stream.
     #[error("{context}: {source}")]
     Metrics { context: String, source: MetricsError },
+    /// `episodes.csv` could not be written or read back (the `csv` crate's
+    /// reason names the record and field).
+    #[error("episodes.csv: {reason}")]
+    Csv { reason: String },
     /// A file or directory could not be read or written.
     #[error("cannot {action} {path}: {source}")]
     Io { action: &'static str, path: PathBuf, source: std::io::Error },

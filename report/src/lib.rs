@@ -175,8 +175,8 @@ mod tests {
         let tables = std::fs::read_to_string(dir.path().join("tables.md")).unwrap();
         assert!(tables.contains(&out.table2_markdown) && tables.contains(&out.table3_markdown));
         assert!(tables.contains(&out.calibration_markdown));
-        let csv = std::fs::read_to_string(dir.path().join("episodes.csv")).unwrap();
-        assert_eq!(csv.lines().count(), recs.len() + 1);
+        let text = std::fs::read_to_string(dir.path().join("episodes.csv")).unwrap();
+        assert_eq!(csv::read_episodes_csv(&text).unwrap().len(), recs.len());
 
         for png in out.files.iter().filter(|p| p.extension().is_some_and(|e| e == "png")) {
             let bytes = std::fs::read(png).unwrap();

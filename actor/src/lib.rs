@@ -71,8 +71,41 @@ impl Default for ActorConfig {
     }
 }
 
+/// Longest timeout the actor config accepts, s (a day): past it a typo
+/// (1e30) would mean "never", and `Duration` arithmetic gains nothing.
+pub const MAX_TIMEOUT_S: f32 = 86_400.0;
+
+impl ActorConfig {
+    /// Refuses settings the actor cannot run with, naming the field.
+    pub fn validate(&self) -> Result<(), ActorError> {
+        let bad = |field: &'static str, reason: String| Err(ActorError::Config { field, reason });
+        for (field, n) in [("num_envs", self.num_envs), ("torch_threads", self.torch_threads), ("steps_per_chunk", self.steps_per_chunk)] {
+            if n == 0 {
+                return bad(field, "0: must be at least 1".into());
+            }
+        }
+        if self.num_envs > 1 << 16 || self.steps_per_chunk > 1 << 16 {
+            return bad(
+                if self.num_envs > 1 << 16 { "num_envs" } else { "steps_per_chunk" },
+                format!("{} x {}: at most 65536 each", self.num_envs, self.steps_per_chunk),
+            );
+        }
+        for (field, s) in [("weights_timeout_s", self.weights_timeout_s), ("weights_wait_s", self.weights_wait_s)] {
+            if !(s.is_finite() && s > 0.0 && s <= MAX_TIMEOUT_S) {
+                return bad(field, format!("{s} s: must be a positive, finite number of seconds, at most {MAX_TIMEOUT_S}"));
+            }
+        }
+        if let Err(e) = lpnav_proto::keys::segment("policy", &self.policy) {
+            return bad("policy", e.to_string());
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ActorError {
+    #[error("actor config `[actor] {field}` = {reason}")]
+    Config { field: &'static str, reason: String },
     #[error("bus: {0}")]
     Bus(#[from] BusError),
     #[error("env: {0}")]
@@ -98,6 +131,19 @@ pub struct ActorSummary {
     pub weights_version: u64,
     pub weights_updates: u64,
     pub rejected_weights: u64,
+    /// Epoch of the learner whose weights the actor held at the end.
+    pub learner_epoch: u64,
+    /// Weights of a new learner epoch adopted although their version was
+    /// not above the one held (a learner restarted or resumed from an
+    /// older checkpoint): the actor's version count started over.
+    pub learner_restarts: u64,
+    /// Weights skipped as not newer than those held: a version not above
+    /// it within the epoch (duplicates included), or an older epoch (a
+    /// replaced learner still broadcasting).
+    pub stale_weights: u64,
+    /// The weights subscriber's counters: undecodable messages by class,
+    /// envelopes of another run, sequence gaps and restarts.
+    pub weights_stream: lpnav_bus::SubscriberStats,
     /// The commanded-speed cap the envs sampled under at the end, m/s.
     pub curriculum_v_max: f32,
     /// Curriculum states adopted from the learner.
@@ -137,13 +183,14 @@ pub fn run_actor(
     model_cfg: &BackboneConfig,
     stop: &AtomicBool,
 ) -> Result<ActorSummary, ActorError> {
+    cfg.validate()?;
     lpnav_proto::keys::segment("actor id", actor_id)?;
     lpnav_model::runtime::set_threads(cfg.torch_threads)?;
     let keys = bus.keys().clone();
     let base = scene::load_training_model(env_cfg.obstacle_pool, &scene::default_cache_dir())?;
     let mut envs = VecEnv::new(&base, env_cfg, cfg.num_envs)?;
     let (n, od, cd) = (envs.len(), envs.obs_dim, envs.critic_dim);
-    let _alive = bus.declare_alive(&keys.alive(actor_id))?;
+    let _alive = bus.declare_alive(&keys.alive(lpnav_proto::keys::AliveRole::PpoActor, actor_id))?;
     let hello = bus.publisher::<ActorHello>(&keys.hello(actor_id))?;
     hello.send(&ActorHello {
         actor_id: actor_id.into(),
@@ -181,6 +228,7 @@ pub fn run_actor(
     // actor's critic is its initialisation, so it does not run it.
     let (version, mut weights_part) = policy.load_weights_update_part(&first)?;
     summary.weights_version = version;
+    summary.learner_epoch = first.learner_epoch;
     // The learner owns the curriculum (one level for every env of the run):
     // take its current state now, then follow its broadcasts.
     if let Some(c) = bus.fetch_latest::<CurriculumUpdate>(&keys.curriculum(&cfg.policy), Duration::from_millis(500))? {
@@ -214,7 +262,12 @@ pub fn run_actor(
                 }
                 break;
             };
-            if w.message.version <= summary.weights_version {
+            // Versions count within one learner epoch: a newer epoch is a
+            // new learner (its versions may be lower), an older one a
+            // replaced learner still broadcasting.
+            let new_learner = w.message.learner_epoch > summary.learner_epoch;
+            if w.message.learner_epoch < summary.learner_epoch || (!new_learner && w.message.version <= summary.weights_version) {
+                summary.stale_weights += 1;
                 continue;
             }
             match policy.load_weights_update_part(&w.message) {
@@ -222,6 +275,14 @@ pub fn run_actor(
                     summary.weights_version = v;
                     weights_part = part;
                     summary.weights_updates += 1;
+                    if new_learner {
+                        summary.learner_epoch = w.message.learner_epoch;
+                        summary.learner_restarts += 1;
+                        eprintln!("actor {actor_id}: a new learner (epoch {}) at v{v}: following it", summary.learner_epoch);
+                        // Its versions start over: waiting for one past the
+                        // old learner's would wait out the timeout per chunk.
+                        break;
+                    }
                 }
                 Err(e) => {
                     summary.rejected_weights += 1;
@@ -238,7 +299,8 @@ pub fn run_actor(
         let version = summary.weights_version;
         last_chunk_version = version;
         // The critic row starts with the actor observation: send it once.
-        let mut recorder = ChunkRecorder::new(actor_id, version, n, cfg.steps_per_chunk, dims).with_critic_shared_prefix(od.min(cd))?;
+        let mut recorder = ChunkRecorder::new(actor_id, version, n, cfg.steps_per_chunk, dims).with_critic_shared_prefix(od.min(cd))?
+            .with_learner_epoch(summary.learner_epoch);
         for _ in 0..cfg.steps_per_chunk {
             let t0 = Instant::now();
             let obs = envs.obs.clone();
@@ -285,6 +347,7 @@ pub fn run_actor(
         })?;
     }
     summary.curriculum_v_max = envs.curriculum.v_max();
+    summary.weights_stream = weights_sub.stats();
     Ok(summary)
 }
 

@@ -151,6 +151,7 @@ fn trajectory_chunk(seq: u64) -> TrajectoryChunk {
     TrajectoryChunk {
         actor_id: "bench".into(),
         policy_version: seq,
+        learner_epoch: 1,
         num_envs: n,
         num_steps: t,
         critic_shared_prefix: prefix,

@@ -58,6 +58,16 @@ impl<M: WireMessage> LatestPublisher<M> {
     }
 }
 
+/// Whether `a` is newer than `b`: by (learner epoch, version) for kinds
+/// that carry them, so an old learner still answering (or one whose clock
+/// runs ahead) never outranks the current one; by sender clock otherwise.
+fn newer<M: WireMessage>(a: &Envelope<M>, b: &Envelope<M>) -> bool {
+    match (a.message.freshness(), b.message.freshness()) {
+        (Some(x), Some(y)) if x != y => x > y,
+        _ => a.header.timestamp_ns > b.header.timestamp_ns,
+    }
+}
+
 /// Picks the newest decodable reply (several servers may answer).
 fn pick_newest<M: WireMessage>(
     key_expr: &str,
@@ -67,8 +77,14 @@ fn pick_newest<M: WireMessage>(
     let mut first_error: Option<DecodeError> = None;
     for bytes in payloads {
         match envelope::decode::<M>(&bytes) {
+            Ok(env) if crate::pubsub::run_of_key(key_expr).is_some_and(|run| run != env.header.run_id) => {
+                eprintln!(
+                    "lpnav-bus: ignoring a reply on `{key_expr}` from sender `{}` of run `{}`",
+                    env.header.sender_id, env.header.run_id
+                );
+            }
             Ok(env) => {
-                if best.as_ref().is_none_or(|b| env.header.timestamp_ns > b.header.timestamp_ns) {
+                if best.as_ref().is_none_or(|b| newer(&env, b)) {
                     best = Some(env);
                 }
             }
@@ -119,4 +135,40 @@ pub(crate) async fn fetch_latest_async<M: WireMessage>(
         }
     }
     pick_newest(key_expr, payloads.into_iter())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lpnav_proto::messages::{NavGoal, WeightsUpdate};
+    use lpnav_proto::Header;
+
+    fn weights(run: &str, epoch: u64, version: u64, stamp_ns: u64) -> Vec<u8> {
+        let header = Header { run_id: run.into(), sender_id: "learner".into(), seq: version, timestamp_ns: stamp_ns };
+        envelope::encode(&header, &WeightsUpdate::new("backbone", version, "l", vec![]).with_epoch(epoch)).unwrap()
+    }
+
+    fn pick(replies: Vec<Vec<u8>>) -> Option<(u64, u64)> {
+        pick_newest::<WeightsUpdate>("lpnav/r/weights/backbone", replies.into_iter())
+            .unwrap()
+            .map(|e| (e.message.learner_epoch, e.message.version))
+    }
+
+    /// Two servers answer: the one with the higher version wins although
+    /// its clock is behind; a newer learner epoch beats any version; a
+    /// reply of another run is never picked.
+    #[test]
+    fn replies_rank_by_epoch_and_version_not_by_sender_clock() {
+        assert_eq!(pick(vec![weights("r", 1, 5, 100), weights("r", 1, 3, 900)]), Some((1, 5)));
+        assert_eq!(pick(vec![weights("r", 1, 40, 900), weights("r", 2, 2, 100)]), Some((2, 2)));
+        assert_eq!(pick(vec![weights("other", 9, 99, 999), weights("r", 1, 1, 1)]), Some((1, 1)));
+        assert_eq!(pick(vec![weights("other", 9, 99, 999)]), None);
+        // Kinds without a version still rank by sender clock.
+        let goal = |stamp_ns| {
+            let header = Header { run_id: "r".into(), sender_id: "cli".into(), seq: 0, timestamp_ns: stamp_ns };
+            envelope::encode(&header, &NavGoal { goal_body: [stamp_ns as f32, 0.0], speed: 1.0, stamp_ns }).unwrap()
+        };
+        let best = pick_newest::<NavGoal>("lpnav/r/goal", vec![goal(5), goal(7), goal(6)].into_iter()).unwrap();
+        assert_eq!(best.map(|e| e.header.timestamp_ns), Some(7));
+    }
 }

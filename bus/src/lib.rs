@@ -58,7 +58,7 @@ pub use config::{free_loopback_endpoint, BusConfig, Mode, LOCAL_HUB_ENDPOINT};
 pub use error::BusError;
 pub use latest::LatestPublisher;
 pub use liveliness::{AliveEvent, AliveToken, AliveWatcher};
-pub use pubsub::{decode_error_class, Publisher, RawPublisher, RawSample, RawSubscriber, Subscriber, SubscriberStats};
+pub use pubsub::{decode_error_class, run_of_key, Publisher, RawPublisher, RawSample, RawSubscriber, Subscriber, SubscriberStats};
 
 use lpnav_proto::envelope::{Envelope, WireMessage};
 use lpnav_proto::keys::Keys;
@@ -72,6 +72,10 @@ use zenoh::Wait;
 fn shared_memory_enabled(config: &zenoh::Config) -> bool {
     config.get_json("transport/shared_memory/enabled").map(|v| v.trim() != "false").unwrap_or(true)
 }
+
+/// Slot limit of a [`Bus::subscribe_bytes_bounded`] queue, beside its byte
+/// budget (many small messages still need a bound).
+pub const BYTE_BOUNDED_MAX_MESSAGES: usize = 4096;
 
 /// One process's Zenoh session plus the ids it stamps into headers.
 pub struct Bus {
@@ -178,6 +182,19 @@ impl Bus {
         Ok(Subscriber::new(RawSubscriber::declare(&self.session, key_expr, Some(capacity))?))
     }
 
+    /// Typed subscription whose queue holds at most `max_bytes` of
+    /// payload before the senders are held back: for streams of multi-MB
+    /// messages (trajectory chunks), where a slot count bounds nothing.
+    /// Also at most [`BYTE_BOUNDED_MAX_MESSAGES`] messages.
+    pub fn subscribe_bytes_bounded<M: WireMessage>(&self, key_expr: &str, max_bytes: usize) -> Result<Subscriber<M>, BusError> {
+        Ok(Subscriber::new(RawSubscriber::declare_byte_bounded(
+            &self.session,
+            key_expr,
+            max_bytes,
+            BYTE_BOUNDED_MAX_MESSAGES,
+        )?))
+    }
+
     pub fn raw_subscriber(&self, key_expr: &str) -> Result<RawSubscriber, BusError> {
         RawSubscriber::declare(&self.session, key_expr, None)
     }
@@ -186,12 +203,12 @@ impl Bus {
         RawSubscriber::declare(&self.session, key_expr, Some(capacity))
     }
 
-    /// Declares a liveliness token on `key` (e.g. `keys().alive(actor)`).
+    /// Declares a liveliness token on `key` (e.g. `keys().alive(role, id)`).
     pub fn declare_alive(&self, key: &str) -> Result<AliveToken, BusError> {
         AliveToken::declare(&self.session, key)
     }
 
-    /// Watches tokens on `key_expr` (e.g. `keys().alive_all()`).
+    /// Watches tokens on `key_expr` (e.g. `keys().alive_all(role)`).
     pub fn watch_alive(&self, key_expr: &str) -> Result<AliveWatcher, BusError> {
         AliveWatcher::declare(&self.session, key_expr)
     }

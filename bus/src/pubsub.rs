@@ -11,10 +11,18 @@
 //! logged once per class with the key and the error; the subscriber keeps
 //! delivering the good messages that follow.
 //!
+//! A typed subscriber also drops, counts and logs once well-formed envelopes
+//! whose header names another run than the one their key belongs to
+//! (`lpnav/<run>/...`), and counts sequence numbers that go back (a
+//! restarted sender) apart from gaps (lost messages); both counts saturate.
+//!
 //! Backpressure: a subscriber queues at most its capacity (Zenoh's default,
-//! 256, or [`Bus::subscribe_bounded`](crate::Bus::subscribe_bounded)); when
-//! it is full, Zenoh's receive thread for that link waits, TCP fills, and the
-//! publishers' `send` blocks. Nothing is lost; producers slow to the consumer.
+//! 256, or [`Bus::subscribe_bounded`](crate::Bus::subscribe_bounded)), or
+//! at most a byte budget of payload
+//! ([`Bus::subscribe_bytes_bounded`](crate::Bus::subscribe_bytes_bounded));
+//! when it is full, Zenoh's receive thread for that link waits, TCP fills,
+//! and the publishers' `send` blocks. Nothing is lost; producers slow to the
+//! consumer.
 use crate::error::BusError;
 use crate::shm::LargeMessagePool;
 use lpnav_proto::envelope::{self, now_ns, Envelope, Header, WireMessage};
@@ -22,7 +30,7 @@ use lpnav_proto::DecodeError;
 use std::collections::{BTreeMap, HashMap};
 use std::marker::PhantomData;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::bytes::ZBytes;
 use zenoh::handlers::FifoChannelHandler;
@@ -52,8 +60,17 @@ pub struct SubscriberStats {
     /// Undecodable messages skipped, per [`decode_error_class`].
     pub decode_errors: BTreeMap<&'static str, u64>,
     /// Sequence numbers skipped by senders (per key and sender id): messages
-    /// lost before they reached this subscriber.
+    /// lost before they reached this subscriber. Saturates: a sender's seq
+    /// is whatever its header says, however large.
     pub missing: u64,
+    /// Times a stream's sequence number went back or repeated (the sender
+    /// restarted, or a peer reuses its id): counted, and the stream starts
+    /// over from the new number.
+    pub restarts: u64,
+    /// Well-formed messages dropped because their header names another run
+    /// than the one their key belongs to (`lpnav/<run>/...`): a replay or a
+    /// peer of another run publishing into this key space.
+    pub foreign_run: u64,
     /// Delivered messages that arrived in a shared-memory buffer (a
     /// same-host publisher, see [`crate::shm`]) rather than as bytes.
     pub shared_memory: u64,
@@ -65,11 +82,19 @@ impl SubscriberStats {
     }
 }
 
+/// The run a key belongs to: the segment after `lpnav/`, if it is one.
+pub fn run_of_key(key: &str) -> Option<&str> {
+    let mut parts = key.split('/');
+    (parts.next() == Some(lpnav_proto::keys::ROOT)).then(|| parts.next()).flatten()
+}
+
 #[derive(Default)]
 struct Tally {
     stats: SubscriberStats,
     /// Last sequence number per (key, sender id).
     last_seq: HashMap<(String, String), u64>,
+    /// A foreign-run envelope has been logged (further ones only counted).
+    foreign_logged: bool,
 }
 
 impl Tally {
@@ -80,13 +105,23 @@ impl Tally {
         *count == 1
     }
 
+    /// Counts an envelope of another run; true for the first (log it).
+    fn count_foreign_run(&mut self) -> bool {
+        self.stats.foreign_run += 1;
+        !std::mem::replace(&mut self.foreign_logged, true)
+    }
+
     fn count_delivery(&mut self, key: &str, header: &Header) {
         self.stats.delivered += 1;
         let stream = (key.to_string(), header.sender_id.clone());
         match self.last_seq.insert(stream, header.seq) {
-            // A lower or equal number means the sender restarted: start over.
-            Some(last) if header.seq > last => self.stats.missing += header.seq - last - 1,
-            _ => {}
+            // `seq > last`, so the difference is at least 1; the sum saturates
+            // because a hostile header may jump to u64::MAX and on again.
+            Some(last) if header.seq > last => {
+                self.stats.missing = self.stats.missing.saturating_add(header.seq - last - 1);
+            }
+            Some(_) => self.stats.restarts += 1,
+            None => {}
         }
     }
 }
@@ -236,10 +271,70 @@ impl RawSample {
     }
 }
 
+/// Holds Zenoh's receive thread back while a subscription's queued
+/// payloads exceed a byte budget: the slot-counted FIFO alone bounds
+/// messages, not memory, and one slot may hold a 6 MB trajectory chunk.
+/// The wait is the same backpressure a full FIFO gives (TCP fills, senders
+/// block); one message larger than the budget is still let through when
+/// nothing else is queued, so it cannot wedge the link.
+#[derive(Debug)]
+struct ByteGate {
+    limit: usize,
+    state: Mutex<GateState>,
+    freed: Condvar,
+}
+
+#[derive(Debug, Default)]
+struct GateState {
+    queued: usize,
+    /// The receiving side is gone: admit everything (it is dropped anyway).
+    closed: bool,
+}
+
+impl ByteGate {
+    fn new(limit: usize) -> Self {
+        Self { limit: limit.max(1), state: Mutex::default(), freed: Condvar::new() }
+    }
+
+    fn admit(&self, len: usize) {
+        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        while !state.closed && state.queued > 0 && state.queued.saturating_add(len) > self.limit {
+            state = self.freed.wait(state).unwrap_or_else(|p| p.into_inner());
+        }
+        state.queued = state.queued.saturating_add(len);
+    }
+
+    fn release(&self, len: usize) {
+        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        state.queued = state.queued.saturating_sub(len);
+        self.freed.notify_all();
+    }
+
+    fn close(&self) {
+        self.state.lock().unwrap_or_else(|p| p.into_inner()).closed = true;
+        self.freed.notify_all();
+    }
+
+    fn queued(&self) -> usize {
+        self.state.lock().unwrap_or_else(|p| p.into_inner()).queued
+    }
+}
+
 /// Receives every sample on a key expression as bytes.
 pub struct RawSubscriber {
     inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
     key_expr: String,
+    gate: Option<Arc<ByteGate>>,
+}
+
+impl Drop for RawSubscriber {
+    fn drop(&mut self) {
+        // A receive thread waiting for room must not wait for a reader
+        // that will never come.
+        if let Some(gate) = &self.gate {
+            gate.close();
+        }
+    }
 }
 
 impl RawSubscriber {
@@ -251,33 +346,72 @@ impl RawSubscriber {
         };
         let inner = declared
             .map_err(|e| BusError::Declare { what: "subscriber", key: key_expr.into(), reason: e.to_string() })?;
-        Ok(Self { inner, key_expr: key_expr.into() })
+        Ok(Self { inner, key_expr: key_expr.into(), gate: None })
+    }
+
+    /// A subscriber whose queue holds at most `max_bytes` of payload (and
+    /// at most `max_messages` messages) before Zenoh's receive thread waits.
+    pub(crate) fn declare_byte_bounded(
+        session: &zenoh::Session,
+        key_expr: &str,
+        max_bytes: usize,
+        max_messages: usize,
+    ) -> Result<Self, BusError> {
+        use zenoh::handlers::IntoHandler;
+        let gate = Arc::new(ByteGate::new(max_bytes));
+        let (fifo, handler): (zenoh::handlers::Callback<Sample>, FifoChannelHandler<Sample>) =
+            IntoHandler::<Sample>::into_handler(zenoh::handlers::FifoChannel::new(max_messages.max(1)));
+        let admitting = Arc::clone(&gate);
+        let callback = zenoh::handlers::Callback::from(move |sample: Sample| {
+            admitting.admit(sample.payload().len());
+            fifo.call(sample);
+        });
+        let inner = session
+            .declare_subscriber(key_expr.to_string())
+            .with((callback, handler))
+            .wait()
+            .map_err(|e| BusError::Declare { what: "subscriber", key: key_expr.into(), reason: e.to_string() })?;
+        Ok(Self { inner, key_expr: key_expr.into(), gate: Some(gate) })
     }
 
     pub fn key_expr(&self) -> &str {
         &self.key_expr
     }
 
+    /// Payload bytes received but not yet taken, for a byte-bounded
+    /// subscription (`None` for a slot-counted one).
+    pub fn queued_bytes(&self) -> Option<usize> {
+        self.gate.as_ref().map(|g| g.queued())
+    }
+
     fn closed(&self) -> BusError {
         BusError::Closed { key: self.key_expr.clone() }
+    }
+
+    /// Gives a taken sample's bytes back to the budget.
+    fn taken(&self, sample: Sample) -> Sample {
+        if let Some(gate) = &self.gate {
+            gate.release(sample.payload().len());
+        }
+        sample
     }
 
     // Sample-level receive, shared by the raw (copying) and typed
     // (decode-in-place) paths.
     fn sample(&self) -> Result<Sample, BusError> {
-        self.inner.handler().recv().map_err(|_| self.closed())
+        self.inner.handler().recv().map(|s| self.taken(s)).map_err(|_| self.closed())
     }
 
     fn sample_deadline(&self, deadline: Instant) -> Result<Option<Sample>, BusError> {
-        self.inner.handler().recv_deadline(deadline).map_err(|_| self.closed())
+        self.inner.handler().recv_deadline(deadline).map(|s| s.map(|s| self.taken(s))).map_err(|_| self.closed())
     }
 
     fn try_sample(&self) -> Result<Option<Sample>, BusError> {
-        self.inner.handler().try_recv().map_err(|_| self.closed())
+        self.inner.handler().try_recv().map(|s| s.map(|s| self.taken(s))).map_err(|_| self.closed())
     }
 
     async fn sample_async(&self) -> Result<Sample, BusError> {
-        self.inner.handler().recv_async().await.map_err(|_| self.closed())
+        self.inner.handler().recv_async().await.map(|s| self.taken(s)).map_err(|_| self.closed())
     }
 
     /// Waits for the next sample.
@@ -320,6 +454,11 @@ impl<M: WireMessage> Subscriber<M> {
         self.raw.key_expr()
     }
 
+    /// See [`RawSubscriber::queued_bytes`].
+    pub fn queued_bytes(&self) -> Option<usize> {
+        self.raw.queued_bytes()
+    }
+
     /// Counters so far (delivered, decode errors per class, missing seqs).
     pub fn stats(&self) -> SubscriberStats {
         self.tally.lock().map(|t| t.stats.clone()).unwrap_or_default()
@@ -336,6 +475,19 @@ impl<M: WireMessage> Subscriber<M> {
         // the counters are still usable.
         let mut tally = self.tally.lock().unwrap_or_else(|p| p.into_inner());
         match decoded {
+            Ok(envelope) if run_of_key(key).is_some_and(|run| run != envelope.header.run_id) => {
+                if tally.count_foreign_run() {
+                    eprintln!(
+                        "lpnav-bus: dropping a {} message on `{key}` from sender `{}` of run `{}`: the key belongs to \
+                         run `{}` (further foreign-run messages on this subscription are only counted)",
+                        M::KIND.name(),
+                        envelope.header.sender_id,
+                        envelope.header.run_id,
+                        run_of_key(key).unwrap_or_default(),
+                    );
+                }
+                None
+            }
             Ok(envelope) => {
                 tally.count_delivery(key, &envelope.header);
                 if sample.payload().as_shm().is_some() {
@@ -414,6 +566,29 @@ mod tests {
         t.count_delivery("k", &h("a", 0)); // restart of a: not a gap
         t.count_delivery("k", &h("a", 1));
         assert_eq!(t.stats.missing, 2);
+        assert_eq!(t.stats.restarts, 1);
         assert_eq!(t.stats.delivered, 8);
+    }
+
+    /// A header's seq is the sender's word: one near u64::MAX and a later
+    /// gap used to overflow the missing count and panic the subscriber.
+    #[test]
+    fn hostile_sequence_numbers_saturate_and_count() {
+        let mut t = Tally::default();
+        let h = |seq| Header { run_id: "r".into(), sender_id: "evil".into(), seq, timestamp_ns: 0 };
+        for seq in [0, u64::MAX - 1, 3, u64::MAX, u64::MAX, 0] {
+            t.count_delivery("k", &h(seq));
+        }
+        assert_eq!(t.stats.missing, u64::MAX, "the first jump alone is u64::MAX - 2, the second saturates");
+        assert_eq!(t.stats.restarts, 3, "back to 3, the repeated u64::MAX, back to 0");
+        assert_eq!(t.stats.delivered, 6);
+    }
+
+    #[test]
+    fn the_run_of_a_key_is_its_second_segment() {
+        assert_eq!(run_of_key("lpnav/smoke/traj/actor-0"), Some("smoke"));
+        assert_eq!(run_of_key("lpnav/g1/goal"), Some("g1"));
+        assert_eq!(run_of_key("other/smoke/traj"), None);
+        assert_eq!(run_of_key("lpnav"), None);
     }
 }

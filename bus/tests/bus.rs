@@ -2,6 +2,7 @@
 //! its own two-peer topology on an OS-chosen port (never the hub port).
 use lpnav_bus::{free_loopback_endpoint, AliveEvent, Bus, BusConfig, RawPublisher, Subscriber};
 use lpnav_proto::envelope::{self, Header, WireMessage};
+use lpnav_proto::keys::AliveRole;
 use lpnav_proto::messages::{NamedTensor, NavGoal, Telemetry, WeightsUpdate};
 use lpnav_proto::F32Array;
 use std::time::{Duration, Instant};
@@ -17,7 +18,9 @@ fn pair(run: &str) -> (Bus, Bus) {
 /// Subscriptions propagate asynchronously: publish `probe` on a sibling key
 /// until the subscriber (declared on a wildcard covering both) sees it.
 fn await_route<M: WireMessage + Clone>(probe_pub: &RawPublisher, probe: &M, sub: &Subscriber<M>) {
-    let header = Header::new("probe", "probe", 0);
+    // The probe names the run of its key: a foreign-run envelope is dropped.
+    let run = lpnav_bus::run_of_key(probe_pub.key()).unwrap_or("probe");
+    let header = Header::new(run, "probe", 0);
     let bytes = envelope::encode(&header, probe).expect("encode probe");
     let deadline = Instant::now() + Duration::from_secs(10);
     while Instant::now() < deadline {
@@ -235,23 +238,35 @@ fn malformed_messages_are_counted_and_skipped() {
 #[test]
 fn liveliness_sees_join_and_leave_on_session_close() {
     let (a, b) = pair("live");
-    let watcher = a.watch_alive(&a.keys().alive_all()).unwrap();
-    let token = b.declare_alive(&b.keys().alive("actor-1")).unwrap();
-    assert_eq!(token.key(), "lpnav/live/alive/actor-1");
+    let watcher = a.watch_alive(&a.keys().alive_all(AliveRole::PpoActor)).unwrap();
+    let token = b.declare_alive(&b.keys().alive(AliveRole::PpoActor, "actor-1")).unwrap();
+    assert_eq!(token.key(), "lpnav/live/alive/ppo-actor/actor-1");
     let joined = watcher.recv_timeout(Duration::from_secs(10)).unwrap().expect("join event");
-    assert_eq!(joined, AliveEvent::Joined("lpnav/live/alive/actor-1".into()));
-    assert_eq!(a.alive_now(&a.keys().alive_all(), Duration::from_secs(2)).unwrap(), vec!["lpnav/live/alive/actor-1"]);
+    assert_eq!(joined, AliveEvent::Joined("lpnav/live/alive/ppo-actor/actor-1".into()));
+    assert_eq!(a.alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(2)).unwrap(), vec!["lpnav/live/alive/ppo-actor/actor-1"]);
 
     // A second token withdrawn explicitly, then the session closing.
-    let other = b.declare_alive(&b.keys().alive("actor-2")).unwrap();
-    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Joined("lpnav/live/alive/actor-2".into())));
+    let other = b.declare_alive(&b.keys().alive(AliveRole::PpoActor, "actor-2")).unwrap();
+    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Joined("lpnav/live/alive/ppo-actor/actor-2".into())));
     other.withdraw().unwrap();
-    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Left("lpnav/live/alive/actor-2".into())));
+    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Left("lpnav/live/alive/ppo-actor/actor-2".into())));
+
+    // A demo collector's token names its role: not one of the PPO actors.
+    let collector = b.declare_alive(&b.keys().alive(AliveRole::DemoCollector, "collector-0")).unwrap();
+    assert_eq!(collector.key(), "lpnav/live/alive/demo-collector/collector-0");
+    let collectors = a.keys().alive_all(AliveRole::DemoCollector);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while a.alive_now(&collectors, Duration::from_millis(500)).unwrap().is_empty() {
+        assert!(Instant::now() < deadline, "the collector's token never appeared");
+    }
+    assert_eq!(a.alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(2)).unwrap(), vec!["lpnav/live/alive/ppo-actor/actor-1"]);
+    assert_eq!(watcher.try_recv().unwrap(), None, "the PPO-actor watcher saw no collector");
+    drop(collector);
 
     b.close().unwrap();
     let left = watcher.recv_timeout(Duration::from_secs(15)).unwrap().expect("leave event");
-    assert_eq!(left, AliveEvent::Left("lpnav/live/alive/actor-1".into()));
-    assert!(a.alive_now(&a.keys().alive_all(), Duration::from_secs(1)).unwrap().is_empty());
+    assert_eq!(left, AliveEvent::Left("lpnav/live/alive/ppo-actor/actor-1".into()));
+    assert!(a.alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(1)).unwrap().is_empty());
     drop(token);
     a.close().unwrap();
 }
@@ -301,11 +316,11 @@ fn async_api_round_trip() {
             }
         };
         assert_eq!(got.message, goal);
-        let token = b.declare_alive(&b.keys().alive("x")).unwrap();
+        let token = b.declare_alive(&b.keys().alive(AliveRole::PpoActor, "x")).unwrap();
         let deadline = Instant::now() + Duration::from_secs(10);
         loop {
-            let live = a.alive_now_async(&a.keys().alive_all(), Duration::from_millis(500)).await.unwrap();
-            if live == vec!["lpnav/as/alive/x".to_string()] {
+            let live = a.alive_now_async(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_millis(500)).await.unwrap();
+            if live == vec!["lpnav/as/alive/ppo-actor/x".to_string()] {
                 break;
             }
             assert!(Instant::now() < deadline, "token not seen");
@@ -359,4 +374,93 @@ fn a_member_started_before_its_hub_connects_later() {
     assert_eq!(goals.recv_timeout(Duration::from_secs(5)).unwrap().expect("message").message, goal);
     actor.close().unwrap();
     hub.close().unwrap();
+}
+
+/// An envelope whose header names another run than its key's (a replay of
+/// an old recording, or a peer of another run that reused the key space) is
+/// dropped, counted and named; the session's own messages keep flowing.
+#[test]
+fn envelopes_of_another_run_are_counted_and_dropped() {
+    let (a, b) = pair("mine");
+    let key = a.keys().goal();
+    let sub = b.subscribe::<NavGoal>(&key).unwrap();
+    let raw = a.raw_publisher(&key).unwrap();
+    let goal = |i: u64| NavGoal { goal_body: [i as f32, 0.0], speed: 1.0, stamp_ns: i };
+    await_route(&raw, &goal(0), &sub);
+    let before = sub.stats();
+    let as_run = |run: &str, i: u64| envelope::encode(&Header::new(run, "raw", i), &goal(i)).unwrap();
+    raw.send(as_run("theirs", 1)).unwrap();
+    raw.send(as_run("mine", 2)).unwrap();
+    raw.send(as_run("smoke", 3)).unwrap();
+    raw.send(as_run("mine", 4)).unwrap();
+    for i in [2, 4] {
+        let env = sub.recv_timeout(Duration::from_secs(5)).unwrap().expect("own-run message");
+        assert_eq!(env.message, goal(i));
+        assert_eq!(env.header.run_id, "mine");
+    }
+    let stats = sub.stats();
+    assert_eq!(stats.foreign_run - before.foreign_run, 2);
+    assert_eq!(stats.delivered - before.delivered, 2);
+    assert_eq!(stats.total_decode_errors(), before.total_decode_errors(), "well-formed, so not a decode error");
+    a.close().unwrap();
+    b.close().unwrap();
+}
+
+/// A hostile sender's sequence numbers (a jump to u64::MAX, then another
+/// gap, then back to 0) are counted, never overflow the subscriber.
+#[test]
+fn hostile_sequence_numbers_are_counted_not_fatal() {
+    let (a, b) = pair("seq");
+    let key = a.keys().goal();
+    let sub = b.subscribe::<NavGoal>(&key).unwrap();
+    let raw = a.raw_publisher(&key).unwrap();
+    let goal = NavGoal { goal_body: [1.0, 0.0], speed: 1.0, stamp_ns: 0 };
+    await_route(&raw, &goal, &sub);
+    // The probes repeat seq 0: restarts of their own stream.
+    let before = sub.stats();
+    for seq in [0, u64::MAX - 1, 5, u64::MAX, 0] {
+        raw.send(envelope::encode(&Header::new("seq", "evil", seq), &goal).unwrap()).unwrap();
+    }
+    for _ in 0..5 {
+        sub.recv_timeout(Duration::from_secs(5)).unwrap().expect("every message delivered");
+    }
+    let stats = sub.stats();
+    assert_eq!(stats.missing, u64::MAX, "saturated");
+    assert_eq!(stats.restarts - before.restarts, 2, "back to 5, back to 0");
+    a.close().unwrap();
+    b.close().unwrap();
+}
+
+/// A byte-bounded subscription holds Zenoh's receive thread (and so the
+/// sender) back once its queued payload reaches the budget: the queue never
+/// holds more, and nothing is lost.
+#[test]
+fn a_byte_bounded_subscription_bounds_queued_bytes() {
+    // As bytes: through shared memory the TCP link would carry descriptors only.
+    let (a, b) = pair_with_shared_memory("bytes", false);
+    let key = a.keys().weights("backbone");
+    let budget = 3 << 20;
+    let sub = b.subscribe_bytes_bounded::<WeightsUpdate>(&key, budget).unwrap();
+    let publisher = a.publisher::<WeightsUpdate>(&key).unwrap();
+    assert!(publisher.wait_for_subscribers(Duration::from_secs(10)).unwrap());
+    let sent = 16u64;
+    let sender = std::thread::spawn(move || {
+        for v in 0..sent {
+            publisher.send(&big_weights(v, 1)).unwrap();
+        }
+        publisher
+    });
+    // Give the sender every chance to overrun the budget before reading.
+    std::thread::sleep(Duration::from_secs(2));
+    let queued = sub.queued_bytes().expect("byte-bounded");
+    assert!(queued > 0, "something arrived");
+    assert!(queued <= budget, "{queued} bytes queued, budget {budget}");
+    for v in 0..sent {
+        let env = sub.recv_timeout(Duration::from_secs(20)).unwrap().expect("every message arrives");
+        assert_eq!(env.message.version, v);
+    }
+    let _publisher = sender.join().unwrap();
+    assert_eq!(sub.queued_bytes(), Some(0));
+    a.close().unwrap();
+    b.close().unwrap();
 }

@@ -49,7 +49,7 @@ class Reader:
 
 
 # lpnav_proto::SCHEMA_VERSION this client was written for.
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 
 def decode(data):

@@ -2,6 +2,7 @@ use crate::curves::ScalarLog;
 use crate::rundir::RunDir;
 use indicatif::{ProgressBar, ProgressStyle};
 use lpnav_bus::{AliveEvent, Bus, BusError};
+use lpnav_proto::keys::AliveRole;
 use lpnav_model::{BackboneActorCritic, BackboneConfig, NamedState};
 use lpnav_ppo::{Ppo, PpoConfig, UpdateStats};
 use lpnav_nav::command::{VelocityCurriculum, VelocityCurriculumConfig, VelocityCurriculumState};
@@ -49,6 +50,10 @@ pub struct LearnerConfig {
     pub plot_every: u64,
     /// Show a progress bar (off in tests and when stderr is not a terminal).
     pub progress: bool,
+    /// Most trajectory-chunk payload queued on arrival, MiB, before the
+    /// actors' sends are held back (one flat_g1 chunk is ~5.6 MB, so a
+    /// slot count would bound nothing).
+    pub traj_queue_mib: usize,
 }
 
 impl Default for LearnerConfig {
@@ -67,22 +72,141 @@ impl Default for LearnerConfig {
             broadcast_critic: false,
             plot_every: 5,
             progress: true,
+            traj_queue_mib: 256,
         }
     }
 }
 
+impl LearnerConfig {
+    /// Refuses settings the learner cannot run with, naming the field.
+    pub fn validate(&self) -> Result<(), LearnerError> {
+        let bad = |field: &'static str, reason: String| Err(LearnerError::Config { field, reason });
+        if !(self.batch_timeout_s.is_finite() && self.batch_timeout_s > 0.0) {
+            return bad("batch_timeout_s", format!("{} s: must be a positive, finite number of seconds", self.batch_timeout_s));
+        }
+        if self.batch_timeout_s > MAX_TIMEOUT_S {
+            return bad("batch_timeout_s", format!("{} s: more than a day ({MAX_TIMEOUT_S} s)", self.batch_timeout_s));
+        }
+        if self.min_chunks == 0 {
+            return bad("min_chunks", "0: an update needs at least one chunk".into());
+        }
+        if self.traj_queue_mib == 0 || self.traj_queue_mib > 1 << 20 {
+            return bad("traj_queue_mib", format!("{}: must lie in 1..=1048576 MiB", self.traj_queue_mib));
+        }
+        if let Err(e) = lpnav_proto::keys::segment("policy", &self.policy) {
+            return bad("policy", e.to_string());
+        }
+        let device_ok = self.device == "cpu"
+            || self.device == "cuda"
+            || self.device.strip_prefix("cuda:").is_some_and(|n| n.parse::<usize>().is_ok());
+        if !device_ok {
+            return bad("device", format!("`{}`: expected `cpu`, `cuda` or `cuda:N`", self.device));
+        }
+        Ok(())
+    }
+}
+
+/// Longest timeout any config accepts, s: past it `Duration` arithmetic
+/// gains nothing and a typo (1e30) would mean "never".
+pub const MAX_TIMEOUT_S: f32 = 86_400.0;
+
+/// This learner instance's epoch: its start time, ns since the Unix epoch
+/// (persisted nowhere). A learner resumed from an older checkpoint gets a
+/// larger one, which is how actors and latest-value queries tell it from
+/// its predecessor although its versions are lower.
+pub fn new_learner_epoch() -> u64 {
+    lpnav_proto::envelope::now_ns().max(1)
+}
+
+/// Why the learner dropped a chunk on arrival (each alone: the chunks
+/// beside it still train).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ChunkRefusal {
+    #[error("made with weights of learner epoch {chunk} (v{version}); this learner is epoch {ours}: a predecessor's policy, lag unknown")]
+    ForeignEpoch { chunk: u64, ours: u64, version: u64 },
+    #[error("claims weights v{version} of this learner's epoch, which has only reached v{ours}")]
+    FutureVersion { version: u64, ours: u64 },
+    #[error("{0}")]
+    Misfit(String),
+}
+
+/// Chunks dropped on arrival, by cause.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RefusedChunks {
+    /// Made with another learner epoch's weights (a learner restarted
+    /// under long-lived actors).
+    pub foreign_epoch: u64,
+    /// Claiming a version this learner has not reached.
+    pub future_version: u64,
+    /// Not fitting the model or the run (widths, chunk length, no envs).
+    pub misfit: u64,
+}
+
+impl RefusedChunks {
+    pub fn total(&self) -> u64 {
+        self.foreign_epoch + self.future_version + self.misfit
+    }
+    /// Counts `r`; true when it is the first of its cause (log it).
+    fn count(&mut self, r: &ChunkRefusal) -> bool {
+        let n = match r {
+            ChunkRefusal::ForeignEpoch { .. } => &mut self.foreign_epoch,
+            ChunkRefusal::FutureVersion { .. } => &mut self.future_version,
+            ChunkRefusal::Misfit(_) => &mut self.misfit,
+        };
+        *n += 1;
+        *n == 1
+    }
+}
+
+/// The checks a chunk passes on arrival, before it may join a batch: this
+/// learner's epoch, a version it has reached, and the model's widths and
+/// chunk length (what PPO's batch check would otherwise refuse for the
+/// whole batch). Shapes and values were checked when it was decoded.
+pub fn check_arrival(
+    chunk: &TrajectoryChunk,
+    epoch: u64,
+    version: u64,
+    dims: lpnav_model::PolicyDims,
+    steps_per_env: usize,
+) -> Result<(), ChunkRefusal> {
+    if chunk.learner_epoch != epoch {
+        return Err(ChunkRefusal::ForeignEpoch { chunk: chunk.learner_epoch, ours: epoch, version: chunk.policy_version });
+    }
+    if chunk.policy_version > version {
+        return Err(ChunkRefusal::FutureVersion { version: chunk.policy_version, ours: version });
+    }
+    let (o, c, a) = chunk.dims();
+    for (what, expected, found) in [
+        ("num_steps (vs steps_per_env)", steps_per_env, chunk.num_steps as usize),
+        ("obs width", dims.obs, o),
+        ("critic_obs width", dims.critic_obs, c),
+        ("action width", dims.action, a),
+    ] {
+        if expected != found {
+            return Err(ChunkRefusal::Misfit(format!("{what}: expected {expected}, found {found}")));
+        }
+    }
+    if chunk.num_envs == 0 {
+        return Err(ChunkRefusal::Misfit("num_envs: 0 envs".into()));
+    }
+    Ok(())
+}
+
 /// What the learner broadcasts: the policy, or everything with
 /// `broadcast_critic`.
-fn broadcast_weights(ppo: &Ppo<BackboneActorCritic>, cfg: &LearnerConfig) -> Result<WeightsUpdate, lpnav_model::ModelError> {
-    if cfg.broadcast_critic {
+fn broadcast_weights(ppo: &Ppo<BackboneActorCritic>, cfg: &LearnerConfig, epoch: u64) -> Result<WeightsUpdate, lpnav_model::ModelError> {
+    let update = if cfg.broadcast_critic {
         ppo.model().to_weights_update(&cfg.policy, ppo.version())
     } else {
         ppo.model().to_policy_update(&cfg.policy, ppo.version())
-    }
+    };
+    update.map(|u| u.with_epoch(epoch))
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum LearnerError {
+    #[error("learner config `[learner] {field}` = {reason}")]
+    Config { field: &'static str, reason: String },
     #[error("bus: {0}")]
     Bus(#[from] BusError),
     #[error("model: {0}")]
@@ -105,10 +229,11 @@ pub enum LearnerError {
 pub const META_CURRICULUM: &str = "lpnav.curriculum";
 
 /// The curriculum as the learner broadcasts it.
-fn curriculum_update(curriculum: &VelocityCurriculum, learner_version: u64) -> CurriculumUpdate {
+fn curriculum_update(curriculum: &VelocityCurriculum, learner_version: u64, learner_epoch: u64) -> CurriculumUpdate {
     let s = curriculum.state();
     CurriculumUpdate {
         learner_version,
+        learner_epoch,
         level: s.level as u32,
         v_max_mps: curriculum.v_max(),
         episodes_at_level: s.episodes_at_level,
@@ -192,6 +317,10 @@ pub struct LearnerSummary {
     pub lag: LagHistogram,
     pub last_stats: Option<UpdateStats>,
     pub actors_seen: BTreeSet<String>,
+    /// This learner's epoch (stamped on its weights and curriculum).
+    pub epoch: u64,
+    /// Chunks dropped on arrival, by cause (see [`check_arrival`]).
+    pub refused: RefusedChunks,
     pub wall_s: f64,
     pub final_checkpoint: Option<std::path::PathBuf>,
     /// The curriculum's state at the end (saved in the final checkpoint).
@@ -220,6 +349,7 @@ pub fn run_learner(
     resume: bool,
     stop: &AtomicBool,
 ) -> Result<LearnerSummary, LearnerError> {
+    cfg.validate()?;
     // 0 unresolved: a learner with the machine to itself (`lpnav learner`);
     // `lpnav train` resolves it first, knowing the actors it starts beside.
     let threads = if cfg.torch_threads == 0 { auto_learner_threads(machine_cores(), 0, true) } else { cfg.torch_threads };
@@ -256,6 +386,9 @@ pub fn run_learner(
         Ok(())
     };
     summary.first_iteration = ppo.version();
+    let epoch = new_learner_epoch();
+    summary.epoch = epoch;
+    eprintln!("learner: epoch {epoch}, starting at version {}", ppo.version());
     let io = |path: &std::path::Path| {
         let p = path.display().to_string();
         move |source| LearnerError::Io { path: p, source }
@@ -264,17 +397,18 @@ pub fn run_learner(
 
     let keys = bus.keys().clone();
     let weights = bus.latest_publisher::<WeightsUpdate>(&keys.weights(&cfg.policy))?;
-    let chunks = bus.subscribe::<TrajectoryChunk>(&keys.traj_all())?;
+    // Bounded by bytes: a slot count of multi-MB chunks bounds nothing.
+    let chunks = bus.subscribe_bytes_bounded::<TrajectoryChunk>(&keys.traj_all(), cfg.traj_queue_mib << 20)?;
     let stats = bus.subscribe::<EpisodeStats>(&keys.stats_all())?;
-    let alive = bus.watch_alive(&keys.alive_all())?;
+    let alive = bus.watch_alive(&keys.alive_all(AliveRole::PpoActor))?;
     let mut live: BTreeSet<String> = bus
-        .alive_now(&keys.alive_all(), Duration::from_millis(300))?
+        .alive_now(&keys.alive_all(AliveRole::PpoActor), Duration::from_millis(300))?
         .into_iter()
         .map(|k| lpnav_proto::keys::leaf(&k).to_string())
         .collect();
     let curriculum_pub = bus.latest_publisher::<CurriculumUpdate>(&keys.curriculum(&cfg.policy))?;
-    curriculum_pub.send(&curriculum_update(&curriculum, ppo.version()))?;
-    weights.send(&broadcast_weights(&ppo, cfg)?)?;
+    curriculum_pub.send(&curriculum_update(&curriculum, ppo.version(), epoch))?;
+    weights.send(&broadcast_weights(&ppo, cfg, epoch)?)?;
 
     let bar = if cfg.progress { ProgressBar::new(cfg.iterations) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -336,9 +470,23 @@ pub fn run_learner(
             }
             if let Some(c) = chunks.recv_timeout(Duration::from_millis(50))? {
                 let c = c.message;
-                let lag = ppo.version().saturating_sub(c.policy_version);
-                let samples = (c.num_envs * c.num_steps) as u64;
                 summary.actors_seen.insert(c.actor_id.clone());
+                // Checked alone on arrival (as the distiller's intake does):
+                // one bad chunk must not cost the batch it would have joined.
+                let dims = lpnav_model::ActorCritic::dims(ppo.model());
+                let fit = check_arrival(&c, epoch, ppo.version(), dims, ppo.config().steps_per_env);
+                if let Err(refusal) = fit {
+                    if summary.refused.count(&refusal) {
+                        eprintln!(
+                            "learner: dropping a chunk from {} ({} refused in all; further ones of this kind only counted): {refusal}",
+                            c.actor_id,
+                            summary.refused.total()
+                        );
+                    }
+                    continue;
+                }
+                let lag = ppo.version() - c.policy_version;
+                let samples = u64::from(c.num_envs) * u64::from(c.num_steps);
                 if lag > cfg.max_policy_lag {
                     summary.lag.dropped_chunks += 1;
                     summary.lag.dropped_samples += samples;
@@ -371,10 +519,10 @@ pub fn run_learner(
             // critic rows) on the device: fold them in as they are.
             lpnav_model::ActorCritic::update_normalizers(ppo.model_mut(), &assembled.obs, &assembled.critic_obs)?;
         }
-        weights.send(&broadcast_weights(&ppo, cfg)?)?;
+        weights.send(&broadcast_weights(&ppo, cfg, epoch)?)?;
         // Every iteration, promoted or not: small, and it keeps each actor's
         // view (and the late-joiner queryable) current.
-        curriculum_pub.send(&curriculum_update(&curriculum, ppo.version()))?;
+        curriculum_pub.send(&curriculum_update(&curriculum, ppo.version(), epoch))?;
         summary.iterations += 1;
         // 3. Log.
         let mean = |v: &[f32]| if v.is_empty() { f64::NAN } else { v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64 };

@@ -21,6 +21,7 @@ mod learner;
 mod rundir;
 
 pub use learner::{auto_learner_threads, machine_cores, run_learner, LagHistogram, LearnerConfig, LearnerError, LearnerSummary};
+pub use learner::{check_arrival, new_learner_epoch, ChunkRefusal, RefusedChunks, MAX_TIMEOUT_S};
 pub use rundir::RunDir;
 
 /// Redraws `curves.png` of a run from its `scalars.csv`.

@@ -56,7 +56,18 @@ impl TrainFile {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
         let mut f: TrainFile = toml::from_str(&text).with_context(|| format!("config {} is invalid", path.display()))?;
         f.resolve();
+        f.validate().with_context(|| format!("config {} is invalid", path.display()))?;
         Ok(f)
+    }
+    /// Refuses settings no process of the run can use; the error names the
+    /// section and field.
+    pub fn validate(&self) -> Result<()> {
+        lpnav_proto::keys::segment("run id", &self.run.name).context("`[run] name`")?;
+        anyhow::ensure!(self.run.actors <= 1024, "`[run] actors` = {}: at most 1024 actor processes", self.run.actors);
+        self.actor.validate()?;
+        self.learner.validate()?;
+        self.ppo.validate().context("`[ppo]`")?;
+        Ok(())
     }
     /// Fills what follows from other fields: the observation-layout fingerprint.
     pub fn resolve(&mut self) {

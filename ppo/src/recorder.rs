@@ -45,6 +45,7 @@ pub struct StepOutcome<'a> {
 pub struct ChunkRecorder {
     actor_id: String,
     policy_version: u64,
+    learner_epoch: u64,
     num_envs: usize,
     num_steps: usize,
     dims: PolicyDims,
@@ -70,6 +71,7 @@ impl ChunkRecorder {
         Self {
             actor_id: actor_id.into(),
             policy_version,
+            learner_epoch: 0,
             num_envs,
             num_steps,
             dims,
@@ -102,6 +104,14 @@ impl ChunkRecorder {
         }
         self.critic_shared_prefix = prefix;
         Ok(self)
+    }
+
+    /// Stamps the chunk with the epoch of the learner whose weights act
+    /// (`WeightsUpdate::learner_epoch`), so that learner can tell its own
+    /// versions from a predecessor's.
+    pub fn with_learner_epoch(mut self, learner_epoch: u64) -> Self {
+        self.learner_epoch = learner_epoch;
+        self
     }
 
     pub fn steps_recorded(&self) -> usize {
@@ -202,6 +212,7 @@ impl ChunkRecorder {
         let chunk = TrajectoryChunk {
             actor_id: self.actor_id,
             policy_version: self.policy_version,
+            learner_epoch: self.learner_epoch,
             num_envs: n,
             num_steps: t,
             critic_shared_prefix: self.critic_shared_prefix as u32,

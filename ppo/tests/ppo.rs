@@ -89,6 +89,7 @@ fn one_env_chunk(actor: &str, version: u64, rewards: [f32; 3], dones: [f32; 3], 
     TrajectoryChunk {
         actor_id: actor.into(),
         policy_version: version,
+        learner_epoch: 0,
         num_envs: 1,
         num_steps: 3,
         critic_shared_prefix: 0,

@@ -21,7 +21,8 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 pub const MAGIC: [u8; 4] = *b"LPNV";
 /// Bumped whenever any message's encoding changes.
 /// 2: episode tracking score, curriculum updates.
-pub const SCHEMA_VERSION: u16 = 2;
+/// 3: learner epoch on weights, trajectory chunks and curriculum updates.
+pub const SCHEMA_VERSION: u16 = 3;
 /// Largest message accepted (weights of the backbone are ~2 MB; a 24-step
 /// chunk of 256 envs is ~10 MB): generous, but bounded against garbage.
 pub const MAX_MESSAGE_BYTES: usize = 256 << 20;
@@ -106,6 +107,11 @@ pub trait WireMessage: Serialize + DeserializeOwned {
     /// Consistency checks run on both encode and decode.
     fn validate(&self) -> Result<(), ValidationError> {
         Ok(())
+    }
+    /// (learner epoch, version) for kinds that carry one: what a
+    /// latest-value query ranks replies by. `None`: ranked by sender clock.
+    fn freshness(&self) -> Option<(u64, u64)> {
+        None
     }
 }
 

@@ -9,7 +9,7 @@
 //! | `lpnav/<run>/curriculum/<policy>` | [`CurriculumUpdate`](crate::messages::CurriculumUpdate) (also a queryable for late joiners) |
 //! | `lpnav/<run>/stats/<actor>` | [`EpisodeStats`](crate::messages::EpisodeStats) |
 //! | `lpnav/<run>/hello/<actor>` | [`ActorHello`](crate::messages::ActorHello) |
-//! | `lpnav/<run>/alive/<actor>` | liveliness token of a live actor |
+//! | `lpnav/<run>/alive/<role>/<id>` | liveliness token of a live actor ([`AliveRole`]: PPO actor or demo collector) |
 //! | `lpnav/<source>/telemetry/<stream>` | [`Telemetry`](crate::messages::Telemetry) |
 //! | `lpnav/<source>/goal` | [`NavGoal`](crate::messages::NavGoal) |
 //!
@@ -29,6 +29,27 @@ pub fn segment<'a>(what: &'static str, value: &'a str) -> Result<&'a str, KeyErr
         return Err(KeyError::BadChar { what, value: value.into(), ch });
     }
     Ok(value)
+}
+
+/// What a liveliness token's holder is. The PPO learner waits for a chunk
+/// from every live PPO actor; a demo collector on the same run publishes no
+/// chunks, so it must not be waited for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum AliveRole {
+    /// An actor publishing trajectory chunks for the PPO learner.
+    PpoActor,
+    /// A collector publishing demo chunks for a distiller.
+    DemoCollector,
+}
+
+impl AliveRole {
+    /// The key segment naming the role.
+    pub fn segment(self) -> &'static str {
+        match self {
+            AliveRole::PpoActor => "ppo-actor",
+            AliveRole::DemoCollector => "demo-collector",
+        }
+    }
 }
 
 /// Keys of one run (or one telemetry source: same top-level segment).
@@ -87,11 +108,13 @@ impl Keys {
     pub fn hello_all(&self) -> String {
         self.key("hello", "*")
     }
-    pub fn alive(&self, actor: &str) -> String {
-        self.key("alive", actor)
+    /// `lpnav/<run>/alive/<role>/<id>`: the token a live process holds.
+    pub fn alive(&self, role: AliveRole, id: &str) -> String {
+        self.key("alive", &format!("{}/{id}", role.segment()))
     }
-    pub fn alive_all(&self) -> String {
-        self.key("alive", "*")
+    /// Every live process of one role.
+    pub fn alive_all(&self, role: AliveRole) -> String {
+        self.key("alive", &format!("{}/*", role.segment()))
     }
     /// `lpnav/<source>/telemetry/<stream>`
     pub fn telemetry(&self, stream: &str) -> String {

@@ -90,3 +90,49 @@ impl LayoutSpec {
         self.obstacles.iter().map(|o| o.signed_distance(p)).fold(f32::INFINITY, f32::min)
     }
 }
+
+/// Most obstacles a layout may hold: the simulator's box pool and the
+/// teacher's grid are sized for tens; this only bounds a corrupt file.
+pub const MAX_OBSTACLES: usize = 4096;
+
+impl LayoutSpec {
+    /// Refuses a layout no consumer can use: a non-finite number, inverted
+    /// bounds, a negative size, or an absurd obstacle count. The error names
+    /// the field (and obstacle index).
+    pub fn validate(&self) -> Result<(), crate::ValidationError> {
+        use crate::ValidationError;
+        let finite = |field: &'static str, vals: &[f32]| match crate::array::first_non_finite(vals) {
+            Some(index) => Err(ValidationError::NonFinite { field, index, value: vals[index] }),
+            None => Ok(()),
+        };
+        finite("bounds", &self.bounds)?;
+        finite("spawn", &[self.spawn.x, self.spawn.y, self.spawn.yaw])?;
+        finite("goal", &self.goal)?;
+        let [x0, y0, x1, y1] = self.bounds;
+        if !(x0 < x1 && y0 < y1) {
+            return Err(ValidationError::Inconsistent {
+                field: "bounds",
+                reason: format!("[{x0}, {y0}, {x1}, {y1}] is not [min_x, min_y, max_x, max_y] with min < max"),
+            });
+        }
+        if self.obstacles.len() > MAX_OBSTACLES {
+            return Err(ValidationError::Inconsistent {
+                field: "obstacles",
+                reason: format!("{} obstacles, at most {MAX_OBSTACLES}", self.obstacles.len()),
+            });
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let vals = [o.center[0], o.center[1], o.half_extents[0], o.half_extents[1], o.yaw, o.height];
+            if let Some(k) = crate::array::first_non_finite(&vals) {
+                return Err(ValidationError::NonFinite { field: "obstacles", index: i, value: vals[k] });
+            }
+            if o.half_extents.iter().any(|&h| h < 0.0) || o.height < 0.0 {
+                return Err(ValidationError::Inconsistent {
+                    field: "obstacles",
+                    reason: format!("obstacle {i}: negative size (half extents {:?}, height {})", o.half_extents, o.height),
+                });
+            }
+        }
+        Ok(())
+    }
+}

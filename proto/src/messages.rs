@@ -22,6 +22,11 @@ pub struct TrajectoryChunk {
     pub actor_id: String,
     /// Version of the weights that produced the actions (for policy lag).
     pub policy_version: u64,
+    /// Epoch of the learner that sent those weights
+    /// ([`WeightsUpdate::learner_epoch`]): a version means something only
+    /// within its epoch, so a restarted learner recognises chunks made
+    /// with its predecessor's weights. 0 = unknown.
+    pub learner_epoch: u64,
     pub num_envs: u32,
     pub num_steps: u32,
     /// The first this-many columns of every critic row equal the first
@@ -66,23 +71,32 @@ impl TrajectoryChunk {
     /// Observation, (whole) critic and action widths implied by the shapes.
     pub fn dims(&self) -> (usize, usize, usize) {
         let last = |a: &F32Array| a.shape.last().copied().unwrap_or(0) as usize;
-        (last(&self.obs), self.critic_shared_prefix as usize + last(&self.critic_obs), last(&self.actions))
+        (last(&self.obs), (self.critic_shared_prefix as usize).saturating_add(last(&self.critic_obs)), last(&self.actions))
     }
 
     /// Whole critic rows, [T * N, critic_dim], with the shared prefix put
-    /// back from `obs` (borrowed as-is when nothing is shared).
+    /// back from `obs` (borrowed as-is when nothing is shared). Meant for
+    /// validated chunks; on one that is not, rows whose parts are missing
+    /// are left out instead of being read out of bounds.
     pub fn critic_rows(&self) -> std::borrow::Cow<'_, [f32]> {
         let prefix = self.critic_shared_prefix as usize;
         if prefix == 0 {
             return std::borrow::Cow::Borrowed(&self.critic_obs.data);
         }
-        let (o, c, _) = self.dims();
-        let tail = c - prefix;
-        let rows = (self.num_steps * self.num_envs) as usize;
-        let mut out = Vec::with_capacity(rows * c);
+        let last = |a: &F32Array| a.shape.last().copied().unwrap_or(0) as usize;
+        let (o, tail) = (last(&self.obs), last(&self.critic_obs));
+        let rows = self.obs.data.len().checked_div(o).unwrap_or(0);
+        let rows = self.critic_obs.data.len().checked_div(tail).map_or(rows, |r| rows.min(r));
+        // Sized by the data present, never by the widths claimed (found by
+        // `cargo fuzz run chunk_shapes`: a claimed width reserved 94 GB).
+        let cap = rows.saturating_mul(prefix.saturating_add(tail)).min(self.obs.data.len() + self.critic_obs.data.len());
+        let mut out = Vec::with_capacity(cap);
         for r in 0..rows {
-            out.extend_from_slice(&self.obs.data[r * o..r * o + prefix]);
-            out.extend_from_slice(&self.critic_obs.data[r * tail..(r + 1) * tail]);
+            let head = self.obs.data.get(r * o..).and_then(|row| row.get(..prefix));
+            let rest = self.critic_obs.data.get(r * tail..).and_then(|row| row.get(..tail));
+            let (Some(head), Some(rest)) = (head, rest) else { break };
+            out.extend_from_slice(head);
+            out.extend_from_slice(rest);
         }
         std::borrow::Cow::Owned(out)
     }
@@ -91,17 +105,25 @@ impl TrajectoryChunk {
 impl WireMessage for TrajectoryChunk {
     const KIND: MessageKind = MessageKind::Trajectory;
     fn validate(&self) -> Result<(), ValidationError> {
+        // Every width is taken from a shape as sent and checked against the
+        // data it came with before any arithmetic: a crafted chunk must get
+        // an error, never an overflow.
         let (t, n) = (self.num_steps, self.num_envs);
-        let (o, c, a) = self.dims();
-        let (o, c, a) = (o as u32, c as u32, a as u32);
+        let last = |a: &F32Array| a.shape.last().copied().unwrap_or(0);
+        let (o, tail, a) = (last(&self.obs), last(&self.critic_obs), last(&self.actions));
+        let prefix = self.critic_shared_prefix;
         self.obs.check_shape("obs", &[t, n, o])?;
-        if self.critic_shared_prefix > o {
+        if prefix > o {
             return Err(ValidationError::Inconsistent {
                 field: "critic_shared_prefix",
-                reason: format!("{} shared columns but observation rows have {o}", self.critic_shared_prefix),
+                reason: format!("{prefix} shared columns but observation rows have {o}"),
             });
         }
-        self.critic_obs.check_shape("critic_obs", &[t, n, c - self.critic_shared_prefix])?;
+        self.critic_obs.check_shape("critic_obs", &[t, n, tail])?;
+        let c = prefix.checked_add(tail).ok_or_else(|| ValidationError::Inconsistent {
+            field: "critic_obs",
+            reason: format!("{prefix} shared + {tail} sent critic columns overflow a u32 width"),
+        })?;
         self.actions.check_shape("actions", &[t, n, a])?;
         self.action_mean.check_shape("action_mean", &[t, n, a])?;
         self.action_std.check_shape("action_std", &[a])?;
@@ -116,7 +138,11 @@ impl WireMessage for TrajectoryChunk {
         ] {
             arr.check_shape(name, &[t, n])?;
         }
-        let k = self.timeouts.data.iter().filter(|&&v| v != 0.0).count() as u32;
+        let k = self.timeouts.data.iter().filter(|&&v| v != 0.0).count();
+        let k = u32::try_from(k).map_err(|_| ValidationError::Inconsistent {
+            field: "timeouts",
+            reason: format!("{k} time-outs do not fit a u32 row count"),
+        })?;
         self.timeout_critic_obs.check_shape("timeout_critic_obs", &[k, c])?;
         self.last_critic_obs.check_shape("last_critic_obs", &[n, c])?;
         if let Some(i) = self.timeouts.data.iter().zip(&self.dones.data).position(|(&to, &d)| to != 0.0 && d == 0.0) {
@@ -180,6 +206,13 @@ pub struct WeightsUpdate {
     /// `backbone`, `planner-dr`, `planner-odom`, ...
     pub policy: String,
     pub version: u64,
+    /// Instance id of the learner that sent this: its start time, ns since
+    /// the Unix epoch, kept nowhere. Versions count within one epoch; a
+    /// learner resumed from an older checkpoint has a new, larger epoch, so
+    /// followers adopt its weights although their version is lower, and
+    /// latest-value queries rank (epoch, version). 0 = not from a learner
+    /// that sets one (the distiller, files).
+    pub learner_epoch: u64,
     /// Fingerprint of the observation layout the weights expect; a runtime
     /// with another layout refuses them.
     pub obs_layout: String,
@@ -192,7 +225,12 @@ impl WeightsUpdate {
     /// Builds an update and stamps its checksum.
     pub fn new(policy: &str, version: u64, obs_layout: &str, tensors: Vec<NamedTensor>) -> Self {
         let checksum = Self::compute_checksum(&tensors);
-        Self { policy: policy.into(), version, obs_layout: obs_layout.into(), tensors, checksum }
+        Self { policy: policy.into(), version, learner_epoch: 0, obs_layout: obs_layout.into(), tensors, checksum }
+    }
+    /// The same update stamped with its learner's epoch.
+    pub fn with_epoch(mut self, learner_epoch: u64) -> Self {
+        self.learner_epoch = learner_epoch;
+        self
     }
     pub fn compute_checksum(tensors: &[NamedTensor]) -> u32 {
         let mut h = crc32fast::Hasher::new();
@@ -220,6 +258,9 @@ impl WeightsUpdate {
 
 impl WireMessage for WeightsUpdate {
     const KIND: MessageKind = MessageKind::Weights;
+    fn freshness(&self) -> Option<(u64, u64)> {
+        Some((self.learner_epoch, self.version))
+    }
     fn validate(&self) -> Result<(), ValidationError> {
         for t in &self.tensors {
             t.value.check("tensors")?;
@@ -292,6 +333,8 @@ impl WireMessage for EpisodeStats {
 pub struct CurriculumUpdate {
     /// Learner iteration when this state was sent.
     pub learner_version: u64,
+    /// The sending learner's epoch ([`WeightsUpdate::learner_epoch`]).
+    pub learner_epoch: u64,
     /// Index into the configured speed levels.
     pub level: u32,
     /// Commanded-speed cap of that level, m/s.
@@ -304,6 +347,9 @@ pub struct CurriculumUpdate {
 
 impl WireMessage for CurriculumUpdate {
     const KIND: MessageKind = MessageKind::Curriculum;
+    fn freshness(&self) -> Option<(u64, u64)> {
+        Some((self.learner_epoch, self.learner_version))
+    }
     fn validate(&self) -> Result<(), ValidationError> {
         finite("curriculum.v_max_mps", 0, self.v_max_mps)?;
         if self.v_max_mps <= 0.0 {

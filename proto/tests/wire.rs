@@ -2,7 +2,7 @@
 use lpnav_proto::envelope::{self, decode, decode_any, encode, peek, AnyMessage};
 use lpnav_proto::keys::{self, Keys};
 use lpnav_proto::messages::*;
-use lpnav_proto::{DecodeError, F32Array, Header, KeyError, MessageKind, ValidationError, SCHEMA_VERSION};
+use lpnav_proto::{DecodeError, F32Array, Header, KeyError, MessageKind, ValidationError, WireMessage, SCHEMA_VERSION};
 use proptest::prelude::*;
 
 fn arr(shape: &[u32], seed: f32) -> F32Array {
@@ -22,6 +22,7 @@ fn trajectory(t: u32, n: u32, o: u32, c: u32, a: u32, seed: f32) -> TrajectoryCh
     TrajectoryChunk {
         actor_id: "actor-1".into(),
         policy_version: 42,
+        learner_epoch: 9,
         num_envs: n,
         num_steps: t,
         critic_shared_prefix: 0,
@@ -154,7 +155,7 @@ proptest! {
 
     #[test]
     fn curriculum_roundtrips(level in 0u32..8, v in 0.1f32..5.0, n in any::<u64>(), score in 0f32..1.0) {
-        roundtrip(&CurriculumUpdate { learner_version: n / 2, level, v_max_mps: v, episodes_at_level: n, score_average: score });
+        roundtrip(&CurriculumUpdate { learner_epoch: 3, learner_version: n / 2, level, v_max_mps: v, episodes_at_level: n, score_average: score });
     }
 
     /// Arbitrary bytes never panic the decoder.
@@ -303,7 +304,9 @@ fn keys_are_built_in_one_place() {
     assert_eq!(k.curriculum("backbone"), "lpnav/run-7/curriculum/backbone");
     assert_eq!(k.telemetry("actor-0.env3"), "lpnav/run-7/telemetry/actor-0.env3");
     assert_eq!(k.telemetry_all(), "lpnav/run-7/telemetry/**");
-    assert_eq!(k.alive("a"), "lpnav/run-7/alive/a");
+    assert_eq!(k.alive(keys::AliveRole::PpoActor, "a"), "lpnav/run-7/alive/ppo-actor/a");
+    assert_eq!(k.alive(keys::AliveRole::DemoCollector, "c"), "lpnav/run-7/alive/demo-collector/c");
+    assert_eq!(k.alive_all(keys::AliveRole::PpoActor), "lpnav/run-7/alive/ppo-actor/*");
     assert_eq!(keys::telemetry_everywhere(), "lpnav/*/telemetry/**");
     assert_eq!(keys::leaf("lpnav/run-7/traj/actor-0"), "actor-0");
     assert!(matches!(Keys::new(""), Err(KeyError::Empty { .. })));
@@ -326,7 +329,7 @@ fn any_message_dispatches_by_kind() {
     }
     let names: std::collections::BTreeSet<_> = envelope::MessageKind::ALL.iter().map(|k| k.name()).collect();
     assert_eq!(names.len(), 8);
-    let c = CurriculumUpdate { learner_version: 4, level: 2, v_max_mps: 3.0, episodes_at_level: 10, score_average: 0.4 };
+    let c = CurriculumUpdate { learner_epoch: 3, learner_version: 4, level: 2, v_max_mps: 3.0, episodes_at_level: 10, score_average: 0.4 };
     match decode_any(&encode(&header(), &c).unwrap()).unwrap().message {
         AnyMessage::Curriculum(back) => assert_eq!(back, c),
         other => panic!("{other:?}"),
@@ -353,7 +356,7 @@ fn fuzz_regression_nan_in_episode_stats() {
     stats.episodes[0].reward_terms.clear();
     stats.episodes[0].tracking_score = f32::NAN;
     assert!(encode(&header(), &stats).unwrap_err().to_string().contains("tracking_score"));
-    let mut c = CurriculumUpdate { learner_version: 1, level: 0, v_max_mps: 1.0, episodes_at_level: 3, score_average: f32::INFINITY };
+    let mut c = CurriculumUpdate { learner_epoch: 3, learner_version: 1, level: 0, v_max_mps: 1.0, episodes_at_level: 3, score_average: f32::INFINITY };
     assert!(encode(&header(), &c).unwrap_err().to_string().contains("score_average"));
     c.score_average = 0.5;
     c.v_max_mps = 0.0;
@@ -369,4 +372,53 @@ fn fuzz_regression_shape_product_overflow() {
     let a = F32Array::new(vec![u32::MAX, u32::MAX, u32::MAX], vec![]);
     assert_eq!(a.numel(), usize::MAX);
     assert!(matches!(a.check("obs"), Err(ValidationError::ShapeMismatch { field: "obs", .. })));
+}
+
+/// A crafted chunk whose sent critic width plus the shared prefix wraps a
+/// u32: `validate` used to subtract the prefix from the wrapped width and
+/// panic (overflow checks are on in the dev profile the README's commands
+/// run). Now each shape is checked against its data first.
+#[test]
+fn a_critic_width_that_wraps_is_an_error_not_a_panic() {
+    let mut chunk = trajectory(1, 1, 5, 5, 1, 0.5);
+    chunk.critic_shared_prefix = 5;
+    // No data for a width of u32::MAX - 2: the shape check names it.
+    chunk.critic_obs = F32Array::new(vec![1, 1, u32::MAX - 2], vec![]);
+    let err = chunk.validate().unwrap_err();
+    assert!(matches!(err, ValidationError::ShapeMismatch { field: "critic_obs", .. }), "{err}");
+    // Zero steps: every array is empty and matches its shape, so only the
+    // width sum itself can overflow.
+    let mut empty = trajectory(0, 1, 5, 5, 1, 0.5);
+    empty.critic_shared_prefix = 5;
+    empty.critic_obs = F32Array::new(vec![0, 1, u32::MAX], vec![]);
+    let err = empty.validate().unwrap_err().to_string();
+    assert!(err.contains("critic_obs") && err.contains("overflow"), "{err}");
+    // Whole rows of an unvalidated chunk never read out of bounds.
+    assert!(empty.critic_rows().is_empty());
+}
+
+/// The learner epoch travels on chunks, weights and curriculum updates and
+/// ranks latest-value replies as (epoch, version).
+#[test]
+fn learner_epochs_travel_and_rank_replies() {
+    let w = WeightsUpdate::new("backbone", 3, "layout", vec![]).with_epoch(77);
+    let back = decode::<WeightsUpdate>(&encode(&header(), &w).unwrap()).unwrap().message;
+    assert_eq!((back.learner_epoch, back.freshness()), (77, Some((77, 3))));
+    let chunk = trajectory(2, 2, 3, 5, 1, 0.5);
+    assert_eq!(decode::<TrajectoryChunk>(&encode(&header(), &chunk).unwrap()).unwrap().message.learner_epoch, 9);
+    let newer_learner = WeightsUpdate::new("backbone", 1, "layout", vec![]).with_epoch(78);
+    assert!(newer_learner.freshness() > w.freshness(), "a later epoch outranks any version of an earlier one");
+    assert_eq!(NavGoal { goal_body: [0.0; 2], speed: 0.0, stamp_ns: 0 }.freshness(), None);
+}
+
+/// Found by `cargo fuzz run chunk_shapes`: whole critic rows of an
+/// unvalidated chunk reserved memory for the width its shape claimed.
+#[test]
+fn fuzz_regression_critic_rows_sized_by_the_data_present() {
+    let mut chunk = trajectory(1, 2, 3, 3, 1, 0.5);
+    chunk.critic_shared_prefix = 2;
+    chunk.critic_obs = F32Array::new(vec![1, 2, u32::MAX], vec![0.0; 6]);
+    assert!(chunk.validate().is_err());
+    // Two rows of obs, but the claimed tail width fits none of the 6 values.
+    assert_eq!(chunk.critic_rows().len(), 0);
 }

@@ -57,6 +57,8 @@ pub enum TeacherError {
     ParseLayoutToml { path: PathBuf, source: toml::de::Error },
     #[error("cannot parse JSON layout {path}: {source}")]
     ParseLayoutJson { path: PathBuf, source: serde_json::Error },
+    #[error("layout {path} is invalid: {source}")]
+    InvalidLayout { path: PathBuf, source: lpnav_proto::ValidationError },
     #[error("layout {path} has no .toml or .json extension, so its format is unknown")]
     UnknownLayoutFormat { path: PathBuf },
     #[error("cannot read teacher config {path}: {source}")]

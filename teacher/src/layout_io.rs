@@ -25,12 +25,15 @@ pub enum LayoutFormat {
     Json,
 }
 
-/// Parses layout text; `origin` names the source in errors.
+/// Parses and validates layout text; `origin` names the source in errors.
 pub fn parse_layout(text: &str, format: LayoutFormat, origin: &Path) -> Result<LayoutSpec, TeacherError> {
-    match format {
-        LayoutFormat::Toml => toml::from_str(text).map_err(|source| TeacherError::ParseLayoutToml { path: origin.to_path_buf(), source }),
-        LayoutFormat::Json => serde_json::from_str(text).map_err(|source| TeacherError::ParseLayoutJson { path: origin.to_path_buf(), source }),
-    }
+    let layout: LayoutSpec = match format {
+        LayoutFormat::Toml => toml::from_str(text).map_err(|source| TeacherError::ParseLayoutToml { path: origin.to_path_buf(), source })?,
+        LayoutFormat::Json => serde_json::from_str(text).map_err(|source| TeacherError::ParseLayoutJson { path: origin.to_path_buf(), source })?,
+    };
+    // A NaN corner or inverted bounds would reach the grid and the picture.
+    layout.validate().map_err(|source| TeacherError::InvalidLayout { path: origin.to_path_buf(), source })?;
+    Ok(layout)
 }
 
 #[cfg(test)]
@@ -69,5 +72,9 @@ mod tests {
         assert!(matches!(err, TeacherError::UnknownLayoutFormat { .. }));
         let err = parse_layout("family = 3", LayoutFormat::Toml, Path::new("bad.toml")).expect_err("bad toml");
         assert!(err.to_string().contains("bad.toml"), "{err}");
+        let mut wall = load_layout(&shipped("open_wall.toml")).expect("parses");
+        wall.bounds = [5.0, 0.0, -5.0, 1.0];
+        let err = parse_layout(&serde_json::to_string(&wall).unwrap(), LayoutFormat::Json, Path::new("flip.json")).expect_err("inverted bounds");
+        assert!(matches!(err, TeacherError::InvalidLayout { .. }) && err.to_string().contains("bounds"), "{err}");
     }
 }

@@ -41,8 +41,13 @@ pub struct StreamView {
     pub key: String,
     pub kind: MessageKind,
     pub messages: u64,
-    /// Sequence numbers skipped by the sender (lost messages).
+    /// Sequence numbers skipped by the sender (lost messages); saturates,
+    /// since a header's seq is whatever the sender wrote.
     pub missing: u64,
+    /// Times the stream's sequence number went back or repeated, or its
+    /// sender id changed (a restarted or second sender): counted, and the
+    /// count starts over from the new number.
+    pub restarts: u64,
     pub last_header: Header,
     /// Receive time minus header timestamp of the last message, ms.
     pub latency_ms: f64,
@@ -57,6 +62,7 @@ impl StreamView {
             kind,
             messages: 0,
             missing: 0,
+            restarts: 0,
             last_header: header,
             latency_ms: 0.0,
             last_telemetry: None,
@@ -71,8 +77,15 @@ impl StreamView {
     }
 
     fn update(&mut self, kind: MessageKind, header: Header, received_ns: u64) {
-        if self.messages > 0 && header.sender_id == self.last_header.sender_id && header.seq > self.last_header.seq {
-            self.missing += header.seq - self.last_header.seq - 1;
+        if self.messages > 0 {
+            let last = self.last_header.seq;
+            if header.sender_id == self.last_header.sender_id && header.seq > last {
+                // At least 1 apart; a hostile jump to u64::MAX and another
+                // gap would overflow a plain sum.
+                self.missing = self.missing.saturating_add(header.seq - last - 1);
+            } else {
+                self.restarts += 1;
+            }
         }
         self.kind = kind;
         self.messages += 1;
@@ -379,6 +392,21 @@ mod tests {
         assert!(page.contains("cmd goal dpsi"), "{page}");
         assert!(page.contains("front"), "{page}");
         assert!(page.chars().any(|c| "█▓▒░·".contains(c)), "ray picture has shades: {page}");
+    }
+
+    /// A sender's seq jumping to u64::MAX and on again used to overflow
+    /// the missing count and panic `lpnav telemetry`.
+    #[test]
+    fn hostile_sequence_numbers_saturate_and_restarts_are_counted() {
+        let rays = RayTable::builtin();
+        let mut state = WatchState::default();
+        for seq in [0, u64::MAX - 1, 4, u64::MAX, u64::MAX, 1] {
+            state.ingest(&sample("lpnav/demo/telemetry/a", seq, &demo_telemetry(0, 0, &rays)));
+        }
+        let a = &state.streams["lpnav/demo/telemetry/a"];
+        assert_eq!(a.messages, 6);
+        assert_eq!(a.missing, u64::MAX);
+        assert_eq!(a.restarts, 3, "back to 4, the repeated u64::MAX, back to 1");
     }
 
     #[test]

@@ -10,6 +10,7 @@ pub mod bench;
 pub mod bench_e2e;
 pub mod demo;
 pub mod render;
+pub mod supervise;
 pub mod train;
 
 #[derive(Parser)]

@@ -173,7 +173,7 @@ mod tests {
         for (body, quoted) in [
             ("plain", "plain"),
             ("a,b", "\"a,b\""),
-            ("say \"hi\"", "\"say \"\"hi\"\"\"\""),
+            ("say \"hi\"", "\"say \"\"hi\"\"\""),
             ("two\nlines", "\"two\nlines\""),
             ("", ""),
         ] {

@@ -54,6 +54,23 @@ pub struct ActorConfig {
     /// actor goes on with the weights it has (the learner may have dropped
     /// the chunk, or restarted).
     pub weights_wait_s: f32,
+    /// In `wait_for_weights` mode, how many chunks the actor may run ahead
+    /// of the weights they produce. 0: after each chunk, wait for the
+    /// weights trained on it (lag 0, actor and learner take turns). 1:
+    /// collect the next chunk with the current weights while the learner
+    /// trains on the last one (lag 1, corrected by PPO's ratio), so
+    /// collection and learning overlap on two cores.
+    pub policy_lag: u64,
+}
+
+/// The weights version chunk `j` must wait for in on-policy mode, given the
+/// versions the previous chunks ran with (oldest first): one past the
+/// version of the chunk `lag + 1` back, so at most `lag` chunks are in
+/// flight beyond the learner. `None`: no wait (too few chunks yet).
+pub fn required_weights_version(recent_chunk_versions: &[u64], lag: u64) -> Option<u64> {
+    let back = usize::try_from(lag).ok()?.checked_add(1)?;
+    let index = recent_chunk_versions.len().checked_sub(back)?;
+    Some(recent_chunk_versions[index].saturating_add(1))
 }
 
 impl Default for ActorConfig {
@@ -67,6 +84,7 @@ impl Default for ActorConfig {
             policy: "backbone".into(),
             wait_for_weights: true,
             weights_wait_s: 30.0,
+            policy_lag: 0,
         }
     }
 }
@@ -239,15 +257,18 @@ pub fn run_actor(
     let (mut rewards, mut dones, mut timeouts, mut timeout_critic) = (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![]);
     let mut finished: Vec<EpisodeSummary> = vec![];
     let mut step: u64 = 0;
-    let mut last_chunk_version = 0u64;
+    // Versions the last `policy_lag + 1` chunks ran with, oldest first.
+    let mut recent_chunk_versions: Vec<u64> = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         // Newest weights first: drain the queue, keep the last valid one.
-        // In on-policy mode, block for the version after the last chunk's.
-        let wait_until = (cfg.wait_for_weights && summary.chunks > 0)
-            .then(|| Instant::now() + Duration::from_secs_f32(cfg.weights_wait_s));
+        // In on-policy mode, block for the version trained on the chunk
+        // `policy_lag + 1` back.
+        let required = required_weights_version(&recent_chunk_versions, cfg.policy_lag).filter(|_| cfg.wait_for_weights);
+        let wait_until = required.map(|_| Instant::now() + Duration::from_secs_f32(cfg.weights_wait_s));
+        let behind = |have: u64| required.is_some_and(|r| have < r);
         loop {
             let next = match wait_until {
-                Some(deadline) if summary.weights_version <= last_chunk_version => {
+                Some(deadline) if behind(summary.weights_version) => {
                     let left = deadline.saturating_duration_since(Instant::now());
                     if left.is_zero() || stop.load(Ordering::Relaxed) {
                         break;
@@ -257,7 +278,7 @@ pub fn run_actor(
                 _ => weights_sub.try_recv()?,
             };
             let Some(w) = next else {
-                if wait_until.is_some() && summary.weights_version <= last_chunk_version {
+                if wait_until.is_some() && behind(summary.weights_version) {
                     continue;
                 }
                 break;
@@ -281,6 +302,7 @@ pub fn run_actor(
                         eprintln!("actor {actor_id}: a new learner (epoch {}) at v{v}: following it", summary.learner_epoch);
                         // Its versions start over: waiting for one past the
                         // old learner's would wait out the timeout per chunk.
+                        recent_chunk_versions.clear();
                         break;
                     }
                 }
@@ -297,7 +319,11 @@ pub fn run_actor(
             adopt_curriculum(&mut envs, &c.message, &mut summary, actor_id);
         }
         let version = summary.weights_version;
-        last_chunk_version = version;
+        recent_chunk_versions.push(version);
+        let keep = cfg.policy_lag.saturating_add(1).min(64) as usize;
+        if recent_chunk_versions.len() > keep {
+            recent_chunk_versions.drain(..recent_chunk_versions.len() - keep);
+        }
         // The critic row starts with the actor observation: send it once.
         let mut recorder = ChunkRecorder::new(actor_id, version, n, cfg.steps_per_chunk, dims).with_critic_shared_prefix(od.min(cd))?
             .with_learner_epoch(summary.learner_epoch);
@@ -358,4 +384,23 @@ fn toml_of(env: &EnvConfig, actor: &ActorConfig) -> String {
         actor: &'a ActorConfig,
     }
     toml::to_string(&Resolved { env, actor }).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::required_weights_version;
+
+    #[test]
+    fn on_policy_waits_for_the_weights_of_the_last_chunk_and_lag_one_for_the_one_before() {
+        // Lag 0: nothing to wait for before the first chunk, then the version after the last chunk's.
+        assert_eq!(required_weights_version(&[], 0), None);
+        assert_eq!(required_weights_version(&[3], 0), Some(4));
+        // Lag 1: the second chunk starts at once with the same weights (overlap),
+        // the third waits for the weights trained on the first.
+        assert_eq!(required_weights_version(&[3], 1), None);
+        assert_eq!(required_weights_version(&[3, 3], 1), Some(4));
+        assert_eq!(required_weights_version(&[4, 5], 1), Some(5));
+        assert_eq!(required_weights_version(&[u64::MAX], 0), Some(u64::MAX));
+        assert_eq!(required_weights_version(&[1, 2], u64::MAX), None);
+    }
 }

@@ -6,15 +6,18 @@ use crate::{Bus, BusConfig, BusError, Mode};
 use std::path::PathBuf;
 
 /// Where to join the bus. Without options: the single-machine default
-/// (`configs/zenoh/local.json5`: connect to the local hub on
-/// tcp/127.0.0.1:7448, listen on a free loopback port).
+/// (`configs/zenoh/local.json5`): be the hub on tcp/127.0.0.1:7448 if the
+/// port is free, listen on a free loopback port, connect to the hub, so
+/// every default lpnav process on the machine meets every other one.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct BusArgs {
-    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7448 or
-    /// tcp/ROUTER_HOST:7447. Replaces the config's list.
+    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/ROUTER_HOST:7447.
+    /// Replaces the config's list (and, without --listen, this process no
+    /// longer competes for the local hub port).
     #[arg(long = "connect", value_name = "ENDPOINT", global = true)]
     pub connect: Vec<String>,
-    /// Endpoint to listen on (repeatable). Replaces the config's list.
+    /// Endpoint to listen on (repeatable). Replaces the config's list; an
+    /// endpoint that cannot be bound (e.g. the port is taken) is an error.
     #[arg(long = "listen", value_name = "ENDPOINT", global = true)]
     pub listen: Vec<String>,
     /// Listen on nothing (a pure client of the endpoints given).

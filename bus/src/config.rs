@@ -5,6 +5,13 @@
 //! [`BusConfig::config_file`] (or, without one, the built-in copy of
 //! `configs/zenoh/local.json5`), then each field of [`BusConfig`] that is set
 //! overrides the file, then [`BusConfig::zenoh_overrides`] last.
+//!
+//! The built-in default is the single-machine hub topology: every process
+//! listens on [`LOCAL_HUB_ENDPOINT`] when it is free (retrying in the
+//! background while another process holds it), listens on an OS-chosen
+//! loopback port, and connects to the hub; gossip then links every pair.
+//! So any set of default processes on one machine finds each other in any
+//! start order, with nothing to start first.
 use crate::error::BusError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -15,8 +22,9 @@ use std::path::PathBuf;
 /// directory still gets the single-machine default.
 pub const LOCAL_CONFIG_JSON5: &str = include_str!("../../configs/zenoh/local.json5");
 
-/// The loopback endpoint the hub process (the learner) listens on in a
-/// single-machine run; every other peer of `local.json5` connects to it.
+/// The well-known loopback endpoint of `local.json5`: whichever default
+/// process binds it first is the hub, and every default process connects to
+/// it.
 pub const LOCAL_HUB_ENDPOINT: &str = "tcp/127.0.0.1:7448";
 
 /// Zenoh's three roles.
@@ -73,8 +81,12 @@ pub struct BusConfig {
     pub config_file: Option<PathBuf>,
     pub mode: Option<Mode>,
     /// Endpoints to connect to (`Some(vec![])` clears the file's list).
+    /// Without `listen`, it also drops the file's hub endpoints (those it
+    /// both listens on and connects to) from its listen list: a process
+    /// pointed elsewhere does not compete for the local hub port.
     pub connect: Option<Vec<String>>,
-    /// Endpoints to listen on (`Some(vec![])` clears the file's list).
+    /// Endpoints to listen on (`Some(vec![])` clears the file's list). They
+    /// bind when the session opens or the open fails, naming the endpoint.
     pub listen: Option<Vec<String>>,
     /// Multicast scouting. `None`: off unless a `config_file` turns it on
     /// (Zenoh's own default is on, which lpnav never wants implicitly).
@@ -111,14 +123,23 @@ pub fn default_sender_id() -> String {
 }
 
 impl BusConfig {
-    /// A peer of the single-machine default (`local.json5` as shipped):
-    /// listens on an OS-chosen loopback port, connects to the hub.
+    /// A peer of the single-machine default (`local.json5` as shipped): the
+    /// hub if [`LOCAL_HUB_ENDPOINT`] is free, else a member connected to it.
     pub fn local(run_id: &str) -> Self {
         Self { run_id: run_id.into(), ..Self::default() }
     }
 
-    /// The hub of a single-machine run (the learner): listens on
-    /// [`LOCAL_HUB_ENDPOINT`] and connects to nobody.
+    /// The same topology as [`BusConfig::local`] around another hub
+    /// endpoint (tests use a free port so they never touch the real hub).
+    pub fn local_with_hub(run_id: &str, hub: &str) -> Self {
+        let retrying = format!("{hub}#exit_on_failure=false");
+        Self::local(run_id)
+            .with_zenoh("listen/endpoints", serde_json::json!([retrying, "tcp/127.0.0.1:0"]))
+            .with_zenoh("connect/endpoints", serde_json::json!([hub]))
+    }
+
+    /// A fixed hub that fails to open if [`LOCAL_HUB_ENDPOINT`] is taken,
+    /// and connects to nobody.
     pub fn local_hub(run_id: &str) -> Self {
         Self::local(run_id).with_listen([LOCAL_HUB_ENDPOINT]).with_connect(Vec::<String>::new())
     }
@@ -178,6 +199,19 @@ impl BusConfig {
                 reason: e.to_string(),
             })?,
         };
+        // Computed before `set` borrows the config.
+        let own_listen: Option<Vec<String>> = match (&self.connect, &self.listen) {
+            (Some(_), None) => {
+                let hub = endpoint_list(&config, "connect/endpoints");
+                Some(
+                    endpoint_list(&config, "listen/endpoints")
+                        .into_iter()
+                        .filter(|l| !hub.iter().any(|h| endpoint_address(h) == endpoint_address(l)))
+                        .collect(),
+                )
+            }
+            _ => None,
+        };
         let mut set = |path: &str, value: serde_json::Value| -> Result<(), BusError> {
             let text = value.to_string();
             config
@@ -190,8 +224,15 @@ impl BusConfig {
         if let Some(connect) = &self.connect {
             set("connect/endpoints", connect.clone().into())?;
         }
+        if let Some(own) = own_listen {
+            set("listen/endpoints", own.into())?;
+        }
         if let Some(listen) = &self.listen {
             set("listen/endpoints", listen.clone().into())?;
+            // A file may let listeners retry in the background (the hub
+            // endpoint of local.json5); endpoints asked for by name must bind
+            // now, or the open fails with the reason (e.g. the port is taken).
+            set("listen/timeout_ms", 0.into())?;
         }
         // Only an explicit file may turn multicast on implicitly.
         match (self.multicast_scouting, &self.config_file) {
@@ -213,11 +254,25 @@ impl BusConfig {
         };
         let file = match &self.config_file {
             Some(p) => p.display().to_string(),
+            None if self.listen.is_none() && self.connect.is_none() && self.zenoh_overrides.is_empty() => {
+                format!("built-in local.json5: hub {LOCAL_HUB_ENDPOINT}, bound when free, always connected to")
+            }
             None => "built-in local.json5".into(),
         };
         let mode = self.mode.map(|m| m.as_str()).unwrap_or("mode as configured");
         format!("{mode} ({file}), listen {}, connect {}", list(&self.listen), list(&self.connect))
     }
+}
+
+/// The endpoints at `path` of `config` when they are one plain list (a
+/// per-mode object is left alone: empty).
+fn endpoint_list(config: &zenoh::Config, path: &str) -> Vec<String> {
+    config.get_json(path).ok().and_then(|text| serde_json::from_str::<Vec<String>>(&text).ok()).unwrap_or_default()
+}
+
+/// `proto/address` of an endpoint, without its `?metadata` and `#config`.
+fn endpoint_address(endpoint: &str) -> &str {
+    endpoint.split(['?', '#']).next().unwrap_or(endpoint)
 }
 
 /// `tcp/127.0.0.1:<port>` with a port that was free a moment ago: binds an
@@ -258,6 +313,40 @@ mod tests {
         assert_eq!(z.get_json("scouting/multicast/enabled").unwrap(), "false");
         let hub = BusConfig::local_hub("t").to_zenoh().unwrap();
         assert!(hub.get_json("listen/endpoints").unwrap().contains("127.0.0.1:7448"));
+    }
+
+    #[test]
+    fn the_default_competes_for_the_hub_and_connects_to_it() {
+        let z = BusConfig::local("t").to_zenoh().unwrap();
+        let listen: Vec<String> = serde_json::from_str(&z.get_json("listen/endpoints").unwrap()).unwrap();
+        assert_eq!(listen, ["tcp/127.0.0.1:7448#exit_on_failure=false", "tcp/127.0.0.1:0"]);
+        let connect: Vec<String> = serde_json::from_str(&z.get_json("connect/endpoints").unwrap()).unwrap();
+        assert_eq!(connect, [LOCAL_HUB_ENDPOINT]);
+        // Zenoh retries a listener in the background only under a nonzero
+        // global listen timeout.
+        assert_eq!(listen_timeout_ms(&z), -1);
+    }
+
+    /// The global listen timeout for peers (the value Zenoh reads).
+    fn listen_timeout_ms(z: &zenoh::Config) -> i64 {
+        let v: serde_json::Value = serde_json::from_str(&z.get_json("listen/timeout_ms").unwrap()).unwrap();
+        v.get("peer").unwrap_or(&v).as_i64().unwrap()
+    }
+
+    #[test]
+    fn explicit_endpoints_leave_the_hub_alone() {
+        // Pointed elsewhere: the hub endpoint leaves the listen list.
+        let z = BusConfig::local("t").with_connect(["tcp/127.0.0.1:9"]).to_zenoh().unwrap();
+        assert_eq!(z.get_json("listen/endpoints").unwrap(), r#"["tcp/127.0.0.1:0"]"#);
+        // Asked to listen: bind now or fail.
+        let z = BusConfig::local("t").with_listen(["tcp/127.0.0.1:7448"]).to_zenoh().unwrap();
+        assert_eq!(listen_timeout_ms(&z), 0);
+        assert_eq!(z.get_json("connect/endpoints").unwrap(), format!(r#"["{LOCAL_HUB_ENDPOINT}"]"#));
+        // Another hub port, same topology.
+        let z = BusConfig::local_with_hub("t", "tcp/127.0.0.1:9").to_zenoh().unwrap();
+        assert_eq!(z.get_json("listen/endpoints").unwrap(), r#"["tcp/127.0.0.1:9#exit_on_failure=false","tcp/127.0.0.1:0"]"#);
+        assert_eq!(z.get_json("connect/endpoints").unwrap(), r#"["tcp/127.0.0.1:9"]"#);
+        assert_eq!(listen_timeout_ms(&z), -1);
     }
 
     #[test]

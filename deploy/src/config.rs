@@ -39,6 +39,16 @@ pub struct DeployConfig {
     /// Torch threads for inference. 1: a 289-input MLP + CNN is faster on
     /// one thread than with thread hand-offs, and leaves cores to the robot.
     pub torch_threads: usize,
+    /// Goal speeds above this are clamped to it (said once on stderr), m/s.
+    /// 3.0: the top level of the training velocity curriculum
+    /// (`levels_mps = [1, 2, 3]`); the safety filter's open-field cap is
+    /// 3.6 m/s, faster than the backbone ever walked.
+    pub max_goal_speed_mps: f32,
+    /// A bus goal stamped more than this ahead of the robot's wall clock is
+    /// refused and logged, s. 1.0: NTP-synchronised hosts differ by
+    /// milliseconds; a larger lead is a wrong clock whose stamps would make
+    /// every later goal look out of order.
+    pub max_goal_clock_skew_s: f64,
     /// Sensors, safety filter and metric thresholds (shared with training).
     pub nav: NavConfig,
     /// The G1's PD gains and action scale (shared with training).
@@ -59,6 +69,8 @@ impl Default for DeployConfig {
             damping_kd: 2.0,
             telemetry_every: 1,
             torch_threads: 1,
+            max_goal_speed_mps: 3.0,
+            max_goal_clock_skew_s: 1.0,
             nav: NavConfig::default(),
             robot: RobotConfig::default(),
             sim: SimRobotConfig::default(),
@@ -92,6 +104,14 @@ impl DeployConfig {
         positive("goal_radius_m", self.goal_radius_m as f64)?;
         positive("tilt_limit_deg", self.tilt_limit_deg)?;
         positive("sim.physics_dt", self.sim.physics_dt)?;
+        positive("max_goal_speed_mps", self.max_goal_speed_mps as f64)?;
+        if !(self.max_goal_clock_skew_s >= 0.0 && self.max_goal_clock_skew_s.is_finite()) {
+            return Err(ConfigError::Field {
+                field: "max_goal_clock_skew_s",
+                value: self.max_goal_clock_skew_s.to_string(),
+                why: "must be a number of seconds >= 0",
+            });
+        }
         if !(self.damping_kd >= 0.0 && self.damping_kd.is_finite()) {
             return Err(ConfigError::Field { field: "damping_kd", value: self.damping_kd.to_string(), why: "must be >= 0" });
         }

@@ -62,6 +62,54 @@ pub enum RobotError {
     Diverged { robot: String, time_s: f64 },
     #[error("robot `{robot}`: {reason}")]
     Setup { robot: String, reason: String },
+    #[error("robot `{robot}`: the state reading's `{field}` has {found} values, the robot has {expected} joints (refused: it would shift or overrun the observation)")]
+    ReadingSize { robot: String, field: &'static str, expected: usize, found: usize },
+    #[error("robot `{robot}`: the state reading's `{field}` is not finite at index {index}")]
+    NonFiniteReading { robot: String, field: &'static str, index: usize },
+}
+
+impl RobotReading {
+    /// Checks the reading against a robot of `joints` joints: per-joint
+    /// vectors of exactly that length (a driver passing all 35 motor slots of
+    /// Unitree's LowState, or fewer than the joints, is refused) and finite
+    /// values everywhere the loop reads.
+    pub fn check(&self, robot: &str, joints: usize) -> Result<(), RobotError> {
+        for (field, values) in [("joint_pos", &self.joint_pos), ("joint_vel", &self.joint_vel)] {
+            if values.len() != joints {
+                return Err(RobotError::ReadingSize { robot: robot.into(), field, expected: joints, found: values.len() });
+            }
+        }
+        let fixed: [(&'static str, &[f64]); 5] = [
+            ("joint_pos", &self.joint_pos),
+            ("joint_vel", &self.joint_vel),
+            ("ang_vel_body", &self.ang_vel_body),
+            ("projected_gravity", &self.projected_gravity),
+            ("base_quat", &self.base_quat),
+        ];
+        for (field, values) in fixed {
+            if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+                return Err(RobotError::NonFiniteReading { robot: robot.into(), field, index });
+            }
+        }
+        if !self.yaw.is_finite() {
+            return Err(RobotError::NonFiniteReading { robot: robot.into(), field: "yaw", index: 0 });
+        }
+        if let Some(o) = &self.odometry {
+            for (field, values) in [("odometry.base_pos", &o.base_pos), ("odometry.lin_vel_body", &o.lin_vel_body)] {
+                if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+                    return Err(RobotError::NonFiniteReading { robot: robot.into(), field, index });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The damping command of `joints` joints: kp = 0, kd = `damping_kd`, the
+/// targets at `q` (ignored with kp = 0, but finite for the robot's checks).
+pub fn damping_command(q: &[f64], joints: usize, damping_kd: f64) -> JointCommand {
+    let q_target = if q.len() == joints && q.iter().all(|v| v.is_finite()) { q.to_vec() } else { vec![0.0; joints] };
+    JointCommand { q_target, kp: vec![0.0; joints], kd: vec![damping_kd; joints] }
 }
 
 /// A robot the 50 Hz loop can drive.
@@ -80,6 +128,13 @@ pub trait Robot {
     /// Lets `dt` seconds of robot time pass. The sim robot steps its physics;
     /// a real robot's own control runs on, so its `advance` returns at once.
     fn advance(&mut self, dt: f64) -> Result<(), RobotError>;
+    /// Brings the robot to a safe stop: every joint limp with damping only
+    /// (kp = 0, kd = `damping_kd`), as Unitree's damping mode, held until a
+    /// new command. The runtime calls it on every way out of its loop (an
+    /// error, Ctrl-C or a signal, the end of a run, being dropped), so a robot
+    /// never keeps the last PD targets of a stride it is no longer taking.
+    /// It must work from any state, also after an error of the robot itself.
+    fn safe_stop(&mut self, damping_kd: f64) -> Result<(), RobotError>;
 }
 
 /// Checks a command's sizes and values against `joints` (shared by every

@@ -11,8 +11,14 @@
 //! only), a stop when the streamed goal goes stale, weights that may be
 //! swapped live (refused when their observation layout differs), and one
 //! telemetry message per step on `lpnav/<source>/telemetry/<stream>`.
+//!
+//! It fails safe: a state reading of the wrong shape or with NaN is refused
+//! (an error naming the field), an invalid or stale ray frame stops the
+//! robot through the safety filter, and every way out of the loop (an
+//! error, Ctrl-C or a signal, the end of a run, dropping the runtime)
+//! commands the robot's safe-stop (damping).
 use crate::config::DeployConfig;
-use crate::goal::{GoalSource, GoalState, GoalTracker};
+use crate::goal::{GoalLimits, GoalRefusal, GoalSource, GoalState, GoalTracker};
 use crate::planner::PlannerDriver;
 use crate::robot::{JointCommand, Robot, RobotError, RobotReading};
 use crate::timing::{LoopStats, TimingSummary};
@@ -115,6 +121,14 @@ pub struct RuntimeCounters {
     pub telemetry_errors: u64,
     /// Steps spent standing because the goal was stale.
     pub stale_steps: u64,
+    /// Bus goals refused (out of order, stamped in the future, not finite).
+    pub goals_refused: u64,
+    /// Steps the safety filter stopped the robot for an invalid or stale ray frame.
+    pub ray_fault_steps: u64,
+    /// The last ray-frame fault, as the filter names it.
+    pub last_ray_fault: Option<String>,
+    /// Why the robot was safe-stopped (damping), once it was.
+    pub safe_stop: Option<String>,
     /// The reason of the last refused weights update.
     pub last_refusal: Option<String>,
 }
@@ -138,9 +152,15 @@ impl std::fmt::Display for RunSummary {
         }
         writeln!(
             f,
-            "  telemetry sent {} (errors {}), goals received {}, weights applied {} / refused {}, stale steps {}",
-            c.telemetry_sent, c.telemetry_errors, c.goals_received, c.weights_applied, c.weights_refused, c.stale_steps
+            "  telemetry sent {} (errors {}), goals received {} / refused {}, weights applied {} / refused {}, stale steps {}",
+            c.telemetry_sent, c.telemetry_errors, c.goals_received, c.goals_refused, c.weights_applied, c.weights_refused, c.stale_steps
         )?;
+        if c.ray_fault_steps > 0 {
+            writeln!(f, "  ray-frame faults stopped the robot for {} steps (last: {})", c.ray_fault_steps, c.last_ray_fault.as_deref().unwrap_or("-"))?;
+        }
+        if let Some(why) = &c.safe_stop {
+            writeln!(f, "  safe stop: damping commanded ({why})")?;
+        }
         write!(f, "{}", self.timing)
     }
 }
@@ -168,6 +188,11 @@ pub struct Runtime<R: Robot> {
     io: RuntimeIo,
     obs: Vec<f32>,
     rays: Vec<f32>,
+    /// `rays` without its ground returns (for the reading's attitude and
+    /// base height): what the safety filter reads.
+    obstacle_rays: [f32; 192],
+    /// Ray directions of the configured mounts, for the ground ranges.
+    ray_geometry: lpnav_nav::raygrid::RayGeometry,
     last_action: Vec<f32>,
     walk_time_s: f32,
     mode: Mode,
@@ -175,6 +200,10 @@ pub struct Runtime<R: Robot> {
     last_start: Option<Instant>,
     counters: RuntimeCounters,
     last_goal_distance: Option<f32>,
+    /// Robot time of the newest ray frame (None: none yet).
+    last_ray_frame_s: Option<f64>,
+    /// The safe-stop has been commanded since the last step.
+    stopped: bool,
 }
 
 impl<R: Robot> Runtime<R> {
@@ -199,10 +228,16 @@ impl<R: Robot> Runtime<R> {
             eprintln!("lpnav deploy: torch threads not set to {}: {e}", cfg.torch_threads);
         }
         Ok(Self {
-            goal: GoalTracker::new(goal, cfg.command_timeout_s),
+            goal: GoalTracker::new(
+                goal,
+                cfg.command_timeout_s,
+                GoalLimits { max_speed_mps: cfg.max_goal_speed_mps, max_clock_skew_s: cfg.max_goal_clock_skew_s },
+            ),
             stats: LoopStats::new(cfg.control_dt()),
             obs: vec![0.0; obs::backbone_actor().dim()],
             rays: vec![1.0; 3 * obs::RAY_ZONES],
+            obstacle_rays: [1.0; 192],
+            ray_geometry: lpnav_nav::raygrid::RayGeometry::new(&cfg.nav.sensors.grid, &cfg.nav.sensors.mounts),
             last_action: vec![0.0; joints.len()],
             cfg,
             robot,
@@ -217,6 +252,8 @@ impl<R: Robot> Runtime<R> {
             last_start: None,
             counters: RuntimeCounters::default(),
             last_goal_distance: None,
+            last_ray_frame_s: None,
+            stopped: false,
         })
     }
 
@@ -268,7 +305,20 @@ impl<R: Robot> Runtime<R> {
         if let Some(goals) = &self.io.goals {
             while let Ok(Some(env)) = goals.try_recv() {
                 self.counters.goals_received += 1;
-                self.goal.on_message(&env.message, pose, now);
+                let wall_ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+                if let Err(why) = self.goal.on_message(&env.message, pose, now, wall_ns) {
+                    self.counters.goals_refused += 1;
+                    // The first refusal, then every 100th: a misconfigured
+                    // sender at 10 Hz must not flood the log.
+                    let of_kind = match why {
+                        GoalRefusal::OutOfOrder => self.goal.out_of_order,
+                        GoalRefusal::FromTheFuture { .. } => self.goal.from_the_future,
+                        GoalRefusal::NonFinite => self.goal.non_finite,
+                    };
+                    if of_kind == 1 || of_kind % 100 == 0 {
+                        eprintln!("lpnav deploy: refused goal from `{}` ({of_kind} of this kind so far): {why}", env.header.sender_id);
+                    }
+                }
             }
         }
         let mut updates = Vec::new();
@@ -317,6 +367,31 @@ impl<R: Robot> Runtime<R> {
         Ok(a.into_iter().map(|v| if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 }).collect())
     }
 
+    /// The newest frame with its ground returns removed, for the base's
+    /// attitude now and its height (odometry's, else the nominal standing
+    /// height: a real G1 reports no height; 5 cm of error moves the bottom
+    /// row's ground line by 5%, inside the 10% tolerance).
+    fn floor_free_rays(&self, s: &RobotReading) -> [f32; 192] {
+        let mut frame = [1.0f32; 192];
+        for (f, r) in frame.iter_mut().zip(&self.rays) {
+            *f = *r;
+        }
+        let floor = &self.cfg.nav.sensors.floor;
+        if !floor.returns {
+            return frame;
+        }
+        let height = s.odometry.map(|o| o.base_pos[2]).filter(|z| z.is_finite() && *z > 0.0).unwrap_or(self.cfg.robot.base_height);
+        let [w, x, y, z] = s.base_quat.map(|v| v as f32);
+        let rot = [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+            [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+            [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        ];
+        let grid = &self.cfg.nav.sensors.grid;
+        let floor_m = self.ray_geometry.floor_ranges(height as f32, &rot, grid.range_m);
+        lpnav_nav::raygrid::obstacle_frame(&frame, &floor_m, grid, floor.tolerance_fraction)
+    }
+
     /// One control step: read, decide, act, publish. Returns the step's
     /// telemetry (also published when a publisher is attached).
     pub fn step(&mut self) -> Result<Telemetry, DeployError> {
@@ -325,7 +400,14 @@ impl<R: Robot> Runtime<R> {
         self.last_start = Some(start);
 
         let s = self.robot.read_state()?;
-        self.robot.read_rays(&mut self.rays)?;
+        s.check(self.robot.name(), self.joints.len())?;
+        if self.robot.read_rays(&mut self.rays)? {
+            self.last_ray_frame_s = Some(s.time_s);
+        }
+        // Every step, for the attitude now (192 rays: a few microseconds).
+        self.obstacle_rays = self.floor_free_rays(&s);
+        // Robot time, so a sim run faster than real time ages frames as the robot does.
+        let ray_age_s = self.last_ray_frame_s.map_or(f32::INFINITY, |t| (s.time_s - t) as f32);
         let odo = s.odometry.ok_or(DeployError::NoOdometry)?;
         let pose = Pose2 { x: odo.base_pos[0] as f32, y: odo.base_pos[1] as f32, yaw: s.yaw as f32 };
         let pose3 = [pose.x, pose.y, pose.yaw];
@@ -365,8 +447,16 @@ impl<R: Robot> Runtime<R> {
             }
             _ => cmd_goal,
         };
-        let rays: &[f32; 192] = self.rays.as_slice().try_into().map_err(|_| DeployError::Inference("ray frame size".into()))?;
-        let (cmd_filtered, filter_state): (Command, FilterState) = self.filter.filter(cmd_planner, rays);
+        let rays = &self.obstacle_rays;
+        let (cmd_filtered, filter_state): (Command, FilterState) = self.filter.filter_aged(cmd_planner, rays, ray_age_s);
+        if let Some(fault) = self.filter.frame_fault(rays, ray_age_s) {
+            self.counters.ray_fault_steps += 1;
+            let text = fault.to_string();
+            if self.counters.ray_fault_steps == 1 || self.counters.ray_fault_steps % 500 == 0 {
+                eprintln!("lpnav deploy: ray frame refused, speed 0 ({} steps so far): {text}", self.counters.ray_fault_steps);
+            }
+            self.counters.last_ray_fault = Some(text);
+        }
 
         let command = if let Mode::Damping { .. } = self.mode {
             self.last_action.fill(0.0);
@@ -383,6 +473,7 @@ impl<R: Robot> Runtime<R> {
                 gait_phase: 2.0 * std::f32::consts::PI * self.walk_time_s / self.cfg.gait_period_s,
                 rays: &self.rays,
             };
+            obs::check_backbone_inputs(&inputs, self.obs.len()).map_err(|e| DeployError::Inference(e.to_string()))?;
             obs::write_backbone_actor(&inputs, &mut self.obs);
             let action = self.infer()?;
             let q_target =
@@ -391,6 +482,7 @@ impl<R: Robot> Runtime<R> {
             JointCommand { q_target, kp: self.joints.kp.clone(), kd: self.joints.kd.clone() }
         };
         self.robot.send(&command)?;
+        self.stopped = false;
 
         let compute_us = start.elapsed().as_secs_f32() * 1e6;
         let goal_w = goal_world.unwrap_or([pose.x, pose.y]);
@@ -438,9 +530,46 @@ impl<R: Robot> Runtime<R> {
         Ok(telemetry)
     }
 
+    /// Commands the robot's safe-stop (damping) unless it is in force since
+    /// the last step, and says so on stderr. The run loop calls it on every
+    /// way out, and dropping the runtime does too.
+    pub fn safe_stop(&mut self, why: &str) -> Result<(), DeployError> {
+        if self.stopped {
+            return Ok(());
+        }
+        self.robot.safe_stop(self.cfg.damping_kd)?;
+        self.stopped = true;
+        self.counters.safe_stop = Some(why.to_string());
+        eprintln!("lpnav deploy: safe stop ({why}): robot `{}` in damping (kp 0, kd {})", self.robot.name(), self.cfg.damping_kd);
+        Ok(())
+    }
+
     /// Steps until the duration passes or `stop` is set, pacing to the wall
-    /// clock when asked.
+    /// clock when asked. However the loop ends (its end, `stop`, an error),
+    /// the robot is safe-stopped before this returns.
     pub fn run(&mut self, opts: &RunOptions, stop: &AtomicBool, progress: Option<&indicatif::ProgressBar>) -> Result<RunSummary, DeployError> {
+        let result = self.run_loop(opts, stop, progress);
+        let why = match &result {
+            Err(e) => format!("the loop ended on an error: {e}"),
+            Ok(_) if stop.load(Ordering::Relaxed) => "stopped by a signal or Ctrl-C".to_string(),
+            Ok(_) => "end of the run".to_string(),
+        };
+        let stopped = self.safe_stop(&why);
+        match (result, stopped) {
+            (Ok(mut summary), Ok(())) => {
+                summary.counters.safe_stop = self.counters.safe_stop.clone();
+                Ok(summary)
+            }
+            (Err(e), Err(stop_err)) => {
+                eprintln!("lpnav deploy: the safe stop failed too: {stop_err}");
+                Err(e)
+            }
+            (Err(e), Ok(())) => Err(e),
+            (Ok(_), Err(stop_err)) => Err(stop_err),
+        }
+    }
+
+    fn run_loop(&mut self, opts: &RunOptions, stop: &AtomicBool, progress: Option<&indicatif::ProgressBar>) -> Result<RunSummary, DeployError> {
         let dt = self.cfg.control_dt();
         let period = Duration::from_secs_f64(dt);
         let steps = opts.duration_s.map(|d| (d / dt).round() as u64);
@@ -477,5 +606,13 @@ impl<R: Robot> Runtime<R> {
             robot_time_s: robot_time,
             distance_to_goal_m: self.last_goal_distance,
         })
+    }
+}
+
+impl<R: Robot> Drop for Runtime<R> {
+    fn drop(&mut self) {
+        if let Err(e) = self.safe_stop("the runtime was dropped") {
+            eprintln!("lpnav deploy: safe stop on drop failed: {e}");
+        }
     }
 }

@@ -3,7 +3,7 @@
 //! the env uses, physics stepped at its own rate (200 Hz) underneath the
 //! 50 Hz loop. This is sim2sim: the runtime cannot tell it from a robot
 //! except that the sim also reports ground-truth contacts.
-use crate::robot::{check_command, JointCommand, Odometry, Robot, RobotError, RobotReading};
+use crate::robot::{check_command, damping_command, JointCommand, Odometry, Robot, RobotError, RobotReading};
 use lpnav_mujoco::{Data, Model};
 use lpnav_nav::raygrid::{RaySensor, SensorConfig};
 use lpnav_nav::{seeded_rng, NavRng};
@@ -48,6 +48,7 @@ pub struct SimRobot {
     state: RobotState,
     gains: (Vec<f64>, Vec<f64>),
     fresh: bool,
+    safe_stops: u64,
 }
 
 impl SimRobot {
@@ -68,7 +69,7 @@ impl SimRobot {
         let g1 = G1::configure(&mut model, robot).map_err(|e| setup(e.to_string()))?;
         let pool = ObstaclePool::find(&model);
         let sensor = RaySensor::new(sensors).map_err(|e| setup(e.to_string()))?;
-        let caster = TofCaster::from_geometry(sensor.geometry(), sensors.grid.range_m);
+        let caster = TofCaster::from_geometry(sensor.geometry(), sensors.grid.range_m).with_floor(sensors.floor.returns);
         let mut data = Data::new(&model);
         let sp = layout.spawn;
         g1.reset_pose(&model, &mut data, sp.x as f64, sp.y as f64, sp.yaw as f64);
@@ -90,6 +91,7 @@ impl SimRobot {
             state,
             gains,
             fresh: false,
+            safe_stops: 0,
         };
         robot.sense(0.0);
         Ok(robot)
@@ -109,6 +111,14 @@ impl SimRobot {
     /// The full simulated state (ground truth).
     pub fn truth(&self) -> &RobotState {
         &self.state
+    }
+    /// The PD gains in force (kp, kd), actuator order.
+    pub fn gains(&self) -> (&[f64], &[f64]) {
+        (&self.gains.0, &self.gains.1)
+    }
+    /// How often [`Robot::safe_stop`] was commanded.
+    pub fn safe_stops(&self) -> u64 {
+        self.safe_stops
     }
 
     fn sense(&mut self, dt: f32) {
@@ -160,6 +170,13 @@ impl Robot for SimRobot {
             self.gains = (command.kp.clone(), command.kd.clone());
         }
         self.data.ctrl_mut().copy_from_slice(&command.q_target);
+        Ok(())
+    }
+
+    fn safe_stop(&mut self, damping_kd: f64) -> Result<(), RobotError> {
+        let joints = self.g1.q0.len();
+        self.send(&damping_command(&self.state.joint_pos, joints, damping_kd))?;
+        self.safe_stops += 1;
         Ok(())
     }
 

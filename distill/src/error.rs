@@ -72,6 +72,10 @@ pub enum DistillError {
     Bus(#[from] lpnav_bus::BusError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    /// `distill.csv` could not be written or read (the `csv` crate's reason
+    /// names the record and field).
+    #[error("{path}: {reason}")]
+    Csv { path: PathBuf, reason: String },
 }
 
 impl DistillError {

@@ -38,5 +38,5 @@ pub use config::DistillConfig;
 pub use distiller::{BcStats, BcSummary, Distiller};
 pub use error::{ChunkError, DistillError};
 pub use loss::{masked_bc_loss, LossStats};
-pub use process::{run_distiller, DistillerProcessConfig, DistillerReport};
+pub use process::{read_distill_csv, run_distiller, DistillRow, DistillerProcessConfig, DistillerReport};
 pub use replay::{policy_name, SequenceReplay, WindowBatch};

@@ -37,7 +37,6 @@ use lpnav_proto::envelope::Envelope;
 use lpnav_proto::messages::{DemoChunk, WeightsUpdate};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -166,34 +165,66 @@ pub struct DistillerReport {
     pub scalars: PathBuf,
 }
 
-/// `distill.csv`: one row per `log_every` steps, means over the interval.
+/// One line of `distill.csv`: means over one `log_every` interval. The
+/// header is these field names (the `csv` crate's serde rows), so a new
+/// column is one field here.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct DistillRow {
+    /// Optimiser steps so far (the planner version).
+    pub step: u64,
+    pub loss: f64,
+    pub dpsi_rmse: f64,
+    /// NaN for the Odom planner (no velocity head).
+    pub vx_rmse: f64,
+    /// Samples trained on in the interval.
+    pub samples: u64,
+    pub steps_per_s: f64,
+    pub samples_per_s: f64,
+    pub grad_norm: f64,
+    pub learning_rate: f64,
+    /// Env steps held in the replay.
+    pub replay_steps: u64,
+    /// Demo chunks accepted so far.
+    pub chunks: u64,
+    /// Demo chunks refused so far.
+    pub rejected: u64,
+    pub wall_s: f64,
+}
+
+/// The rows of a `distill.csv`, naming the file and record that does not
+/// parse.
+pub fn read_distill_csv(path: &Path) -> Result<Vec<DistillRow>, DistillError> {
+    let mut reader = csv::Reader::from_path(path).map_err(|e| DistillError::Csv { path: path.to_path_buf(), reason: e.to_string() })?;
+    reader
+        .deserialize()
+        .map(|row| row.map_err(|e| DistillError::Csv { path: path.to_path_buf(), reason: e.to_string() }))
+        .collect()
+}
+
+/// Appends [`DistillRow`]s to `distill.csv`, the header first in a new or
+/// empty file.
 struct ScalarCsv {
-    file: std::fs::File,
+    writer: csv::Writer<std::fs::File>,
     path: PathBuf,
 }
 
-const CSV_HEADER: &str =
-    "step,loss,dpsi_rmse,vx_rmse,samples,steps_per_s,samples_per_s,grad_norm,learning_rate,replay_steps,chunks,rejected,wall_s";
-
 impl ScalarCsv {
     fn open(path: &Path, append: bool) -> Result<Self, DistillError> {
-        let exists = append && path.exists();
-        let mut file = std::fs::OpenOptions::new()
+        let exists = append && path.metadata().is_ok_and(|m| m.len() > 0);
+        let file = std::fs::OpenOptions::new()
             .create(true)
             .append(exists)
             .write(true)
             .truncate(!exists)
             .open(path)
             .map_err(DistillError::io(path))?;
-        if !exists {
-            writeln!(file, "{CSV_HEADER}").map_err(DistillError::io(path))?;
-        }
-        Ok(Self { file, path: path.to_path_buf() })
+        let writer = csv::WriterBuilder::new().has_headers(!exists).from_writer(file);
+        Ok(Self { writer, path: path.to_path_buf() })
     }
-    fn row(&mut self, values: &[f64]) -> Result<(), DistillError> {
-        let line: Vec<String> = values.iter().map(|v| if v.is_finite() { format!("{v}") } else { "nan".into() }).collect();
-        writeln!(self.file, "{}", line.join(",")).map_err(DistillError::io(&self.path))?;
-        self.file.flush().map_err(DistillError::io(&self.path))
+    fn row(&mut self, row: &DistillRow) -> Result<(), DistillError> {
+        let csv_error = |e: csv::Error| DistillError::Csv { path: self.path.clone(), reason: e.to_string() };
+        self.writer.serialize(row).map_err(csv_error)?;
+        self.writer.flush().map_err(DistillError::io(&self.path))
     }
 }
 
@@ -363,21 +394,21 @@ pub fn run_distiller(cfg: &DistillerProcessConfig, bus: &Bus, stop: &AtomicBool)
         if cfg.distill.log_every > 0 && version % cfg.distill.log_every == 0 {
             let n = interval.steps.max(1) as f64;
             let seconds = interval.started.map_or(0.0, |t| t.elapsed().as_secs_f64()).max(1e-9);
-            csv.row(&[
-                version as f64,
-                interval.loss / n,
-                (interval.dpsi_mse / n).sqrt(),
-                (interval.vx_mse / n).sqrt(),
-                interval.samples as f64,
-                interval.steps as f64 / seconds,
-                interval.samples as f64 / seconds,
-                interval.grad_norm / n,
-                stats.learning_rate,
-                distiller.replay().len() as f64,
-                report.chunks_accepted as f64,
-                report.chunks_rejected as f64,
-                started.elapsed().as_secs_f64(),
-            ])?;
+            csv.row(&DistillRow {
+                step: version,
+                loss: interval.loss / n,
+                dpsi_rmse: (interval.dpsi_mse / n).sqrt(),
+                vx_rmse: (interval.vx_mse / n).sqrt(),
+                samples: interval.samples,
+                steps_per_s: interval.steps as f64 / seconds,
+                samples_per_s: interval.samples as f64 / seconds,
+                grad_norm: interval.grad_norm / n,
+                learning_rate: stats.learning_rate,
+                replay_steps: distiller.replay().len() as u64,
+                chunks: report.chunks_accepted,
+                rejected: report.chunks_rejected,
+                wall_s: started.elapsed().as_secs_f64(),
+            })?;
             bar.set_message(format!(
                 "loss {:.4}  dpsi rmse {:.3} rad{}  {:.1} steps/s  replay {} steps  chunks {} ({} refused, {} undecodable)",
                 interval.loss / n,

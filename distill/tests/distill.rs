@@ -621,9 +621,8 @@ fn process_trains_broadcasts_and_survives_bad_input() {
     let resolved: DistillerProcessConfig = toml::from_str(&std::fs::read_to_string(run_dir.config()).unwrap()).unwrap();
     assert_eq!(resolved, cfg);
     let csv = std::fs::read_to_string(run_dir.scalars()).unwrap();
-    let mut lines = csv.lines();
-    assert!(lines.next().unwrap().starts_with("step,loss,dpsi_rmse,vx_rmse,samples,steps_per_s"));
-    let steps: Vec<f64> = lines.map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert!(csv.starts_with("step,loss,dpsi_rmse,vx_rmse,samples,steps_per_s"), "{csv}");
+    let steps: Vec<u64> = lpnav_distill::read_distill_csv(&run_dir.scalars()).unwrap().iter().map(|r| r.step).collect();
     assert!(steps.len() >= 3 && steps.windows(2).all(|w| w[1] > w[0]), "{csv}");
     let (step, checkpoint) = run_dir.latest_checkpoint().expect("a checkpoint");
     assert_eq!(step, report.version);

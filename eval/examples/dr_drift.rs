@@ -28,7 +28,7 @@ fn main() -> anyhow::Result<()> {
             let (mut fwd, mut side) = (0.0f32, 0.0f32);
             let mut out = vec![obs.clone()];
             for _ in 0..2000 {
-                let t = teacher.step(&TeacherInput::from_stacked(obs.pose, &obs.rays, s.layout.goal, None)?)?;
+                let t = teacher.step(&TeacherInput::from_stacked(obs.pose, &obs.obstacle_rays, s.layout.goal, None)?)?;
                 fleet.step(&[Command { dpsi: t.heading_command, speed: s.v_cmd }], &[true], &mut out)?;
                 obs = out[0].clone();
                 dr.step(obs.v_body[0], obs.pose.yaw, pc.policy_dt_s);

@@ -34,6 +34,8 @@ pub struct BodyStep {
     pub yaw_rate: f32,
     /// The held normalised ToF frame (front, left, right).
     pub rays: RayFrame,
+    /// `rays` without the ground returns: what the teacher's route gate reads.
+    pub obstacle_rays: RayFrame,
     /// `rays` is a new sensor reading.
     pub fresh_rays: bool,
     /// The command after the safety filter (what the body tracked).
@@ -57,6 +59,7 @@ impl Default for BodyStep {
             v_body: [0.0; 2],
             yaw_rate: 0.0,
             rays: [1.0; 192],
+            obstacle_rays: [1.0; 192],
             fresh_rays: false,
             filtered: Command::default(),
             filter: FilterState::default(),
@@ -75,6 +78,7 @@ impl From<&ProxyStep> for BodyStep {
             v_body: s.v_body,
             yaw_rate: s.yaw_rate,
             rays: s.rays,
+            obstacle_rays: s.obstacle_rays,
             fresh_rays: s.fresh_rays,
             filtered: s.filtered,
             filter: s.filter,

@@ -86,6 +86,7 @@ impl G1Fleet {
             v_body: [s.lin_vel_body[0] as f32, s.lin_vel_body[1] as f32],
             yaw_rate: s.ang_vel_body[2] as f32,
             rays: *e.rays(),
+            obstacle_rays: *e.obstacle_rays(),
             fresh_rays: false,
             filtered,
             filter,

@@ -480,7 +480,7 @@ fn run(
                 continue;
             }
             let s = &setups[slot.setup];
-            let decision = TeacherInput::from_stacked(slot.obs.pose, &slot.obs.rays, s.layout.goal, None)
+            let decision = TeacherInput::from_stacked(slot.obs.pose, &slot.obs.obstacle_rays, s.layout.goal, None)
                 .and_then(|input| teacher.step(&input))
                 .map_err(|source| EvalError::Teacher { task: s.task, seed: s.seed, episode: s.episode, source })?;
             labels[i] = decision.label;

@@ -1,64 +1,140 @@
 //! `scalars.csv` rows and the `curves.png` panel drawn from them.
+//!
+//! One [`ScalarRow`] per PPO iteration, written and read by the `csv` crate
+//! with serde: the header is the row's field names, so a new column is one
+//! line in [`scalar_row!`]'s list (and its value where the learner fills the
+//! row). A file written before a column existed still loads, with NaN in it.
 use lpnav_plot::LinePlot;
-use std::io::Write;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Columns of `scalars.csv`, in order.
-pub const COLUMNS: [&str; N_COLUMNS] = [
-    "iteration",
-    "env_steps",
-    "wall_s",
-    "env_steps_per_s",
-    "mean_reward",
-    "mean_episode_length",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "approx_kl",
-    "clip_fraction",
-    "explained_variance",
-    "learning_rate",
-    "mean_policy_lag",
-    "dropped_chunks",
-    "track_goal_velocity",
-    "curriculum_v_max",
-];
-pub const N_COLUMNS: usize = 17;
+/// Defines [`ScalarRow`] (all `f64`, NaN when unknown), [`COLUMNS`] and
+/// [`N_COLUMNS`] from one list of fields, in file order.
+macro_rules! scalar_row {
+    ($($(#[doc = $doc:expr])* $name:ident,)+) => {
+        /// One line of `scalars.csv`.
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        pub struct ScalarRow {
+            $($(#[doc = $doc])* #[serde(default = "unknown")] pub $name: f64,)+
+        }
 
-/// Appends rows to the CSV, writing the header for a new file.
-pub struct ScalarLog {
-    file: std::fs::File,
-    pub rows: Vec<[f64; N_COLUMNS]>,
+        /// Columns of `scalars.csv`, in order (the fields of [`ScalarRow`]).
+        pub const COLUMNS: [&str; N_COLUMNS] = [$(stringify!($name),)+];
+
+        /// How many fields [`ScalarRow`] has.
+        pub const N_COLUMNS: usize = [$(stringify!($name),)+].len();
+
+        impl ScalarRow {
+            /// The values in [`COLUMNS`] order.
+            pub fn values(&self) -> [f64; N_COLUMNS] {
+                [$(self.$name,)+]
+            }
+
+            /// The value of the column named `name`.
+            pub fn get(&self, name: &str) -> Option<&f64> {
+                match name {
+                    $(stringify!($name) => Some(&self.$name),)+
+                    _ => None,
+                }
+            }
+        }
+
+        impl Default for ScalarRow {
+            fn default() -> Self {
+                Self { $($name: f64::NAN,)+ }
+            }
+        }
+    };
 }
 
-/// The complete rows of a `scalars.csv` (none if it cannot be read; rows of
-/// another width, e.g. from an older version, are skipped).
-pub fn read_rows(path: &Path) -> Vec<[f64; N_COLUMNS]> {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    text.lines()
-        .skip(1)
-        .filter_map(|line| {
-            let vals: Vec<f64> = line.split(',').filter_map(|v| v.parse().ok()).collect();
-            <[f64; N_COLUMNS]>::try_from(vals).ok()
-        })
-        .collect()
+/// A column a file does not have (written by an older version).
+fn unknown() -> f64 {
+    f64::NAN
+}
+
+scalar_row! {
+    /// PPO iterations done (the policy version).
+    iteration,
+    env_steps,
+    wall_s,
+    env_steps_per_s,
+    mean_reward,
+    mean_episode_length,
+    policy_loss,
+    value_loss,
+    entropy,
+    approx_kl,
+    clip_fraction,
+    explained_variance,
+    learning_rate,
+    mean_policy_lag,
+    dropped_chunks,
+    track_goal_velocity,
+    curriculum_v_max,
+    actor_restarts,
+    /// Gaussian KL of the first mini-batch before any step (~0 on-policy).
+    kl_before_update,
+    /// Gaussian KL after the first and the last epoch.
+    kl_after_first_epoch,
+    kl_after_last_epoch,
+    /// Action dimension with the largest share of the final KL, and its share.
+    kl_top_dim,
+    kl_top_dim_share,
+    /// Share of the final KL from moved means (the rest: changed stds).
+    kl_mean_share,
+    /// Raw GAE advantages, the critic's values and the value targets.
+    advantage_mean,
+    advantage_std,
+    value_mean,
+    value_std,
+    return_std,
+    /// Global gradient norm before clipping, mean over the update's steps.
+    grad_norm,
+    /// CPU seconds of the learner process so far (user + system), for
+    /// curves against CPU time.
+    learner_cpu_s,
+}
+
+impl std::ops::Index<usize> for ScalarRow {
+    type Output = f64;
+    /// The value of column `i` of [`COLUMNS`] (panics past the last, as an
+    /// array would).
+    fn index(&self, i: usize) -> &f64 {
+        self.get(COLUMNS[i]).unwrap_or_else(|| unreachable!("COLUMNS holds only ScalarRow's fields"))
+    }
+}
+
+/// The complete rows of a `scalars.csv` (none if it cannot be read; a row
+/// that does not parse is skipped; columns the file lacks are NaN).
+pub fn read_rows(path: &Path) -> Vec<ScalarRow> {
+    let Ok(mut reader) = csv::Reader::from_path(path) else { return Vec::new() };
+    reader.deserialize().filter_map(Result::ok).collect()
+}
+
+/// Appends rows to the CSV, writing the header for a new (or empty) file.
+pub struct ScalarLog {
+    writer: csv::Writer<std::fs::File>,
+    pub rows: Vec<ScalarRow>,
 }
 
 impl ScalarLog {
     pub fn open(path: &Path, resume: bool) -> std::io::Result<Self> {
         let rows = if resume { read_rows(path) } else { vec![] };
-        let fresh = !resume || !path.exists();
-        let mut file = std::fs::OpenOptions::new().create(true).append(resume).write(true).truncate(!resume).open(path)?;
-        if fresh {
-            writeln!(file, "{}", COLUMNS.join(","))?;
+        let append = resume && path.metadata().is_ok_and(|m| m.len() > 0);
+        let file = std::fs::OpenOptions::new().create(true).append(append).write(true).truncate(!append).open(path)?;
+        let mut writer = csv::WriterBuilder::new().has_headers(false).from_writer(file);
+        if !append {
+            // The header now, not with the first row: a run stopped before
+            // its first iteration still leaves a readable file.
+            writer.write_record(COLUMNS)?;
+            writer.flush()?;
         }
-        Ok(Self { file, rows })
+        Ok(Self { writer, rows })
     }
 
-    pub fn push(&mut self, row: [f64; N_COLUMNS]) -> std::io::Result<()> {
-        let text: Vec<String> = row.iter().map(|v| format!("{v}")).collect();
-        writeln!(self.file, "{}", text.join(","))?;
-        self.file.flush()?;
+    pub fn push(&mut self, row: ScalarRow) -> std::io::Result<()> {
+        self.writer.serialize(row)?;
+        self.writer.flush()?;
         self.rows.push(row);
         Ok(())
     }
@@ -66,13 +142,15 @@ impl ScalarLog {
     /// One panel per curve (reward, episode length, goal-velocity tracking,
     /// env-steps/s, curriculum speed cap), stacked, against iteration.
     pub fn save_png(&self, path: &Path) -> Result<(), lpnav_plot::PlotError> {
-        let series = |col: usize| self.rows.iter().filter(|r| r[col].is_finite()).map(|r| [r[0], r[col]]).collect::<Vec<_>>();
-        let panels = [
-            ("mean episode reward", 4usize),
-            ("mean episode length (policy steps)", 5),
-            ("track_goal_velocity per episode", 15),
-            ("env steps / s", 3),
-            ("velocity curriculum: commanded-speed cap (m/s)", 16),
+        let series = |value: fn(&ScalarRow) -> f64| {
+            self.rows.iter().filter(|r| value(r).is_finite()).map(|r| [r.iteration, value(r)]).collect::<Vec<_>>()
+        };
+        let panels: [(&str, fn(&ScalarRow) -> f64); 5] = [
+            ("mean episode reward", |r| r.mean_reward),
+            ("mean episode length (policy steps)", |r| r.mean_episode_length),
+            ("track_goal_velocity per episode", |r| r.track_goal_velocity),
+            ("env steps / s", |r| r.env_steps_per_s),
+            ("velocity curriculum: commanded-speed cap (m/s)", |r| r.curriculum_v_max),
         ];
         let (w, h) = (900u32, 260u32);
         let mut stacked = lpnav_plot::Canvas::new(w, h * panels.len() as u32, lpnav_plot::Rgba::WHITE);
@@ -84,5 +162,54 @@ impl ScalarLog {
             }
         }
         stacked.save_png(path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(iteration: f64) -> ScalarRow {
+        ScalarRow { iteration, env_steps: 384.0 * iteration, policy_loss: -0.01, mean_reward: 1.5, ..Default::default() }
+    }
+
+    #[test]
+    fn the_header_is_the_row_struct_and_rows_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("scalars.csv");
+        let mut log = ScalarLog::open(&path, false).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap().trim_end(), COLUMNS.join(","), "header before any row");
+        log.push(row(1.0)).unwrap();
+        log.push(row(2.0)).unwrap();
+        drop(log);
+        // Resume appends after the rows already there, without a second header.
+        let mut resumed = ScalarLog::open(&path, true).unwrap();
+        assert_eq!(resumed.rows.len(), 2);
+        resumed.push(row(3.0)).unwrap();
+        let back = read_rows(&path);
+        assert_eq!(back.len(), 3);
+        // NaN (no episode finished yet) survives; compare through the bits.
+        for (got, want) in back.iter().zip([row(1.0), row(2.0), row(3.0)]) {
+            assert_eq!(got.values().map(f64::to_bits), want.values().map(f64::to_bits));
+        }
+        assert_eq!(back[2][1], 3.0 * 384.0, "indexing follows COLUMNS");
+        assert_eq!(back[2].get("policy_loss"), Some(&-0.01));
+    }
+
+    #[test]
+    fn a_file_from_before_a_column_loads_with_nan_there() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("scalars.csv");
+        let old: Vec<&str> = COLUMNS.iter().copied().filter(|c| *c != "actor_restarts").collect();
+        let values: Vec<String> = (0..old.len()).map(|i| format!("{i}")).collect();
+        let mut w = csv::WriterBuilder::new().flexible(true).from_path(&path).unwrap();
+        w.write_record(&old).unwrap();
+        w.write_record(&values).unwrap();
+        w.write_record(["not", "a", "row"]).unwrap();
+        w.flush().unwrap();
+        let rows = read_rows(&path);
+        assert_eq!(rows.len(), 1, "the malformed row is skipped");
+        assert!(rows[0].actor_restarts.is_nan());
+        assert_eq!(rows[0].curriculum_v_max, 16.0);
     }
 }

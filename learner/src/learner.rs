@@ -1,4 +1,4 @@
-use crate::curves::ScalarLog;
+use crate::curves::{ScalarLog, ScalarRow};
 use crate::rundir::RunDir;
 use indicatif::{ProgressBar, ProgressStyle};
 use lpnav_bus::{AliveEvent, Bus, BusError};
@@ -225,6 +225,21 @@ pub enum LearnerError {
     CurriculumConfig(#[from] lpnav_nav::ConfigError),
 }
 
+/// User + system CPU time of this process so far, s (NaN where the OS
+/// does not say).
+fn process_cpu_seconds() -> f64 {
+    let mut usage = std::mem::MaybeUninit::<libc::rusage>::zeroed();
+    // SAFETY: getrusage writes one rusage into the pointer it is given.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, usage.as_mut_ptr()) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    // SAFETY: initialised by the successful call above.
+    let u = unsafe { usage.assume_init() };
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    secs(u.ru_utime) + secs(u.ru_stime)
+}
+
 /// Checkpoint metadata key of the learner's curriculum state (JSON).
 pub const META_CURRICULUM: &str = "lpnav.curriculum";
 
@@ -307,6 +322,30 @@ impl LagHistogram {
     }
 }
 
+/// What the learner took from one actor (a slow or lossy link shows here).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ActorIntake {
+    /// Chunks trained on.
+    pub chunks: u64,
+    /// Env steps in them.
+    pub samples: u64,
+    /// Sum of lag x samples, for the mean.
+    pub lag_samples: u64,
+    /// Chunks dropped for exceeding `max_policy_lag`.
+    pub dropped_chunks: u64,
+}
+
+impl ActorIntake {
+    /// Mean policy lag of this actor's samples.
+    pub fn mean_lag(&self) -> f64 {
+        if self.samples == 0 {
+            0.0
+        } else {
+            self.lag_samples as f64 / self.samples as f64
+        }
+    }
+}
+
 /// What a learner run did.
 #[derive(Debug, Clone, Default)]
 pub struct LearnerSummary {
@@ -321,6 +360,16 @@ pub struct LearnerSummary {
     pub epoch: u64,
     /// Chunks dropped on arrival, by cause (see [`check_arrival`]).
     pub refused: RefusedChunks,
+    /// Actors live (holding their liveliness token) at the end.
+    pub actors_live: BTreeSet<String>,
+    /// Times an actor id that had left joined again (a restarted actor).
+    pub actor_restarts: u64,
+    /// Per actor id: chunks, samples and lag trained on.
+    pub by_actor: BTreeMap<String, ActorIntake>,
+    /// The trajectory subscriber's counters: chunks lost in transit (gaps
+    /// in a sender's sequence numbers, e.g. while the router was down) and
+    /// undecodable messages skipped.
+    pub traj_stream: lpnav_bus::SubscriberStats,
     pub wall_s: f64,
     pub final_checkpoint: Option<std::path::PathBuf>,
     /// The curriculum's state at the end (saved in the final checkpoint).
@@ -393,6 +442,14 @@ pub fn run_learner(
         let p = path.display().to_string();
         move |source| LearnerError::Io { path: p, source }
     };
+    if resume {
+        // Rows written after the checkpoint (a run stopped between
+        // checkpoints) would repeat once training continues from it.
+        let dropped = dir.truncate_scalars_after(ppo.version()).map_err(io(&dir.scalars()))?;
+        if dropped > 0 {
+            eprintln!("learner: dropped {dropped} scalars.csv rows past the checkpoint's iteration {}", ppo.version());
+        }
+    }
     let mut log = ScalarLog::open(&dir.scalars(), resume).map_err(io(&dir.scalars()))?;
 
     let keys = bus.keys().clone();
@@ -424,6 +481,8 @@ pub fn run_learner(
     let mut env_steps_window = 0u64;
     let mut window_start = Instant::now();
     let mut last_checkpoint_version = ppo.version();
+    // Actors that left and may come back (counted as restarts when they do).
+    let mut left: BTreeSet<String> = BTreeSet::new();
 
     'outer: while !stop.load(Ordering::Relaxed) && (cfg.iterations == 0 || ppo.version() < cfg.iterations) {
         // 1. Assemble a batch: K chunks, or one from each live actor.
@@ -433,9 +492,19 @@ pub fn run_learner(
             while let Some(ev) = alive.try_recv()? {
                 let id = lpnav_proto::keys::leaf(ev.key()).to_string();
                 match ev {
-                    AliveEvent::Joined(_) => live.insert(id),
-                    AliveEvent::Left(_) => live.remove(&id),
-                };
+                    AliveEvent::Joined(_) => {
+                        if left.remove(&id) {
+                            summary.actor_restarts += 1;
+                            eprintln!("learner: actor {id} is back ({} restarts in all)", summary.actor_restarts);
+                        }
+                        live.insert(id);
+                    }
+                    AliveEvent::Left(_) => {
+                        live.remove(&id);
+                        eprintln!("learner: actor {id} left at iteration {}; {} live", ppo.version(), live.len());
+                        left.insert(id);
+                    }
+                }
             }
             while let Some(s) = stats.try_recv()? {
                 summary.actors_seen.insert(s.message.actor_id.clone());
@@ -488,6 +557,7 @@ pub fn run_learner(
                 let lag = ppo.version() - c.policy_version;
                 let samples = u64::from(c.num_envs) * u64::from(c.num_steps);
                 if lag > cfg.max_policy_lag {
+                    summary.by_actor.entry(c.actor_id.clone()).or_default().dropped_chunks += 1;
                     summary.lag.dropped_chunks += 1;
                     summary.lag.dropped_samples += samples;
                     continue;
@@ -496,12 +566,28 @@ pub fn run_learner(
                 pending.push(c);
             }
         }
+        // Lost chunks are said when they are noticed (the next chunk of
+        // that sender shows the gap), not only in the final summary.
+        let traj_stream = chunks.stats();
+        if traj_stream.missing > summary.traj_stream.missing {
+            eprintln!(
+                "learner: {} trajectory chunks lost in transit before iteration {} ({} in all)",
+                traj_stream.missing - summary.traj_stream.missing,
+                ppo.version() + 1,
+                traj_stream.missing
+            );
+        }
+        summary.traj_stream = traj_stream;
         // 2. PPO on it.
         let batch: Vec<TrajectoryChunk> = std::mem::take(&mut pending);
         for c in &batch {
             let lag = ppo.version().saturating_sub(c.policy_version);
             *summary.lag.counts.entry(lag).or_default() += (c.num_envs * c.num_steps) as u64;
             let n = (c.num_envs * c.num_steps) as u64;
+            let intake = summary.by_actor.entry(c.actor_id.clone()).or_default();
+            intake.chunks += 1;
+            intake.samples += n;
+            intake.lag_samples += lag * n;
             summary.env_steps += n;
             env_steps_window += n;
         }
@@ -527,25 +613,39 @@ pub fn run_learner(
         // 3. Log.
         let mean = |v: &[f32]| if v.is_empty() { f64::NAN } else { v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64 };
         let rate = env_steps_window as f64 / window_start.elapsed().as_secs_f64().max(1e-9);
-        log.push([
-            ppo.version() as f64,
-            summary.env_steps as f64,
-            started.elapsed().as_secs_f64(),
-            rate,
-            mean(&rewards),
-            mean(&lengths),
-            upd.policy_loss,
-            upd.value_loss,
-            upd.entropy,
-            upd.approx_kl,
-            upd.clip_fraction,
-            upd.explained_variance,
-            upd.learning_rate,
-            summary.lag.mean(),
-            summary.lag.dropped_chunks as f64,
-            mean(&tracking),
-            curriculum.v_max() as f64,
-        ])
+        log.push(ScalarRow {
+            iteration: ppo.version() as f64,
+            env_steps: summary.env_steps as f64,
+            wall_s: started.elapsed().as_secs_f64(),
+            env_steps_per_s: rate,
+            mean_reward: mean(&rewards),
+            mean_episode_length: mean(&lengths),
+            policy_loss: upd.policy_loss,
+            value_loss: upd.value_loss,
+            entropy: upd.entropy,
+            approx_kl: upd.approx_kl,
+            clip_fraction: upd.clip_fraction,
+            explained_variance: upd.explained_variance,
+            learning_rate: upd.learning_rate,
+            mean_policy_lag: summary.lag.mean(),
+            dropped_chunks: summary.lag.dropped_chunks as f64,
+            track_goal_velocity: mean(&tracking),
+            curriculum_v_max: curriculum.v_max() as f64,
+            actor_restarts: summary.actor_restarts as f64,
+            kl_before_update: upd.kl_before_update,
+            kl_after_first_epoch: upd.kl_after_epoch.first().copied().unwrap_or(f64::NAN),
+            kl_after_last_epoch: upd.kl_after_epoch.last().copied().unwrap_or(f64::NAN),
+            kl_top_dim: upd.kl_top_dim as f64,
+            kl_top_dim_share: upd.kl_top_dim_share,
+            kl_mean_share: upd.kl_mean_share,
+            advantage_mean: upd.advantage_mean,
+            advantage_std: upd.advantage_std,
+            value_mean: upd.value_mean,
+            value_std: upd.value_std,
+            return_std: upd.return_std,
+            grad_norm: upd.grad_norm,
+            learner_cpu_s: process_cpu_seconds(),
+        })
         .map_err(io(&dir.scalars()))?;
         bar.set_position(ppo.version());
         bar.set_message(format!(
@@ -576,7 +676,11 @@ pub fn run_learner(
         checkpoint(&ppo, &curriculum)?;
     }
     summary.curriculum = curriculum.state().clone();
-    summary.final_checkpoint = dir.latest_checkpoint().map(|(_, p)| p);
+    summary.traj_stream = chunks.stats();
+    // The file of this run's last version (written above or at an earlier
+    // checkpoint of this run), not whatever is newest in the directory.
+    summary.final_checkpoint = Some(dir.checkpoint(ppo.version())).filter(|p| p.is_file());
+    summary.actors_live = live.clone();
     let _ = log.save_png(&dir.curves());
     bar.finish_and_clear();
     summary.wall_s = started.elapsed().as_secs_f64();

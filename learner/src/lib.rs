@@ -20,9 +20,9 @@ pub mod curves;
 mod learner;
 mod rundir;
 
-pub use learner::{auto_learner_threads, machine_cores, run_learner, LagHistogram, LearnerConfig, LearnerError, LearnerSummary};
+pub use learner::{auto_learner_threads, machine_cores, run_learner, ActorIntake, LagHistogram, LearnerConfig, LearnerError, LearnerSummary};
 pub use learner::{check_arrival, new_learner_epoch, ChunkRefusal, RefusedChunks, MAX_TIMEOUT_S};
-pub use rundir::RunDir;
+pub use rundir::{RunDir, RunDirError};
 
 /// Redraws `curves.png` of a run from its `scalars.csv`.
 pub fn redraw_curves(dir: &RunDir) -> Result<std::path::PathBuf, LearnerError> {

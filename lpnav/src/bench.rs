@@ -82,6 +82,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0)
         );
         print!("{}", crate::bench_e2e::format_table(&rows));
+        // The parts alone, after the runs, so the runs see an idle machine.
+        let costs = crate::bench_e2e::measure_costs(&args.config, 240)?;
+        print!("\n{}", crate::bench_e2e::format_costs(&costs, &rows));
         return Ok(());
     }
     if args.what == "deploy" {

@@ -27,12 +27,8 @@ impl E2eRow {
     }
 }
 
-fn read_scalars(run_dir: &Path) -> Vec<[f64; lpnav_learner::curves::N_COLUMNS]> {
+fn read_scalars(run_dir: &Path) -> Vec<lpnav_learner::curves::ScalarRow> {
     lpnav_learner::curves::read_rows(&run_dir.join("scalars.csv"))
-}
-
-fn column(name: &str) -> Result<usize> {
-    lpnav_learner::curves::COLUMNS.iter().position(|c| *c == name).with_context(|| format!("scalars.csv has no `{name}` column"))
 }
 
 /// Runs `lpnav train` with `actors` actor processes for `iterations` and
@@ -86,15 +82,14 @@ pub fn run_row(config: &Path, scratch: &Path, actors: usize, iterations: u64, wa
         rows.len(),
         log_path.display()
     );
-    let (steps, wall, lag) = (column("env_steps")?, column("wall_s")?, column("mean_policy_lag")?);
     let (first, last) = (&rows[warmup], &rows[rows.len() - 1]);
     Ok(E2eRow {
         actors,
         envs_per_actor: file.actor.num_envs,
         timed_iterations: rows.len() - 1 - warmup,
-        env_steps: last[steps] - first[steps],
-        wall_s: last[wall] - first[wall],
-        mean_lag: last[lag],
+        env_steps: last.env_steps - first.env_steps,
+        wall_s: last.wall_s - first.wall_s,
+        mean_lag: last.mean_policy_lag,
     })
 }
 
@@ -115,6 +110,124 @@ pub fn format_table(rows: &[E2eRow]) -> String {
             r.env_steps_per_s() / base,
             r.mean_lag
         ));
+    }
+    s
+}
+
+/// Core-milliseconds per fresh sample of each part of a training
+/// iteration, each timed alone on one thread in this process, and the
+/// throughput they allow on `cores` cores however the processes overlap.
+#[derive(Debug, Clone)]
+pub struct CostRow {
+    /// One env step (physics, rays, rewards, observations) per sample.
+    pub env_ms: f64,
+    /// The actor's batched policy forward, per sample.
+    pub inference_ms: f64,
+    /// The learner's batch assembly and PPO update (all epochs), per sample.
+    pub learner_ms: f64,
+    pub cores: usize,
+}
+
+impl CostRow {
+    /// Samples per second the machine can reach at best:
+    /// `cores / (env + inference + learner)` core-ms.
+    pub fn limit_samples_per_s(&self) -> f64 {
+        self.cores as f64 * 1e3 / (self.env_ms + self.inference_ms + self.learner_ms)
+    }
+}
+
+/// Times the three parts of an iteration of `config` alone, on one thread:
+/// `steps` policy steps of the config's envs, the same number of batched
+/// forwards, and PPO updates on batches of the config's size.
+pub fn measure_costs(config: &Path, steps: usize) -> Result<CostRow> {
+    use lpnav_model::{ActorCritic, BackboneActorCritic};
+    let file = TrainFile::load(config)?;
+    lpnav_model::runtime::set_threads(1)?;
+    lpnav_ppo::enable_flush_to_zero();
+    let n = file.actor.num_envs;
+    let base = lpnav_sim::scene::load_training_model(file.env.obstacle_pool, &lpnav_sim::scene::default_cache_dir())?;
+    let mut envs = lpnav_sim::env::VecEnv::new(&base, &file.env, n)?;
+    let net = BackboneActorCritic::new(file.model.clone(), tch::Device::Cpu)?;
+    let (od, cd) = (envs.obs_dim, envs.critic_dim);
+    let dims = lpnav_model::PolicyDims { obs: od, critic_obs: cd, action: 29 };
+    let obs_tensor = |v: &[f32]| tch::Tensor::from_slice(v).reshape([n as i64, od as i64]);
+    // Actions for the env timing come from the policy, outside the clock.
+    let mut env_s = 0.0;
+    let mut inference_s = 0.0;
+    let chunk_steps = file.ppo.steps_per_env;
+    let mut recorder = lpnav_ppo::ChunkRecorder::new("bench", 0, n, chunk_steps, dims).with_critic_shared_prefix(od)?;
+    let mut chunks = vec![];
+    let per_update = file.learner.chunks_per_update.max(file.run.actors).max(1);
+    let (mut dones, mut timeouts) = (vec![0f32; n], vec![0f32; n]);
+    for step in 0..steps.max(chunk_steps * per_update) {
+        let (obs, critic) = (envs.obs.clone(), envs.critic_obs.clone());
+        let t = Instant::now();
+        let act = net.act_policy(&obs_tensor(&obs));
+        let actions = lpnav_model::to_f32_vec(&act.action)?;
+        inference_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        envs.step(&actions)?;
+        env_s += t.elapsed().as_secs_f64();
+        let mut timeout_critic = vec![];
+        for i in 0..n {
+            dones[i] = envs.dones[i] as u8 as f32;
+            timeouts[i] = envs.timeouts[i] as u8 as f32;
+            if envs.timeouts[i] {
+                timeout_critic.extend_from_slice(&envs.envs[i].terminal_critic_obs);
+            }
+        }
+        let outcome = lpnav_ppo::StepOutcome { rewards: &envs.rewards, dones: &dones, timeouts: &timeouts, timeout_critic_obs: &timeout_critic };
+        recorder.record(&obs, &critic, &act, &outcome)?;
+        if (step + 1) % chunk_steps == 0 {
+            let done = std::mem::replace(
+                &mut recorder,
+                lpnav_ppo::ChunkRecorder::new("bench", 0, n, chunk_steps, dims).with_critic_shared_prefix(od)?,
+            );
+            chunks.push(done.finish(&lpnav_model::to_f32_vec(&net.action_std())?, &envs.critic_obs)?);
+        }
+    }
+    let stepped = steps.max(chunk_steps * per_update) as f64 * n as f64;
+    let mut ppo = lpnav_ppo::Ppo::new(net, lpnav_ppo::PpoConfig { update_normalizers: false, ..file.ppo.clone() })?;
+    let batch_chunks: Vec<_> = chunks.iter().take(per_update).cloned().collect();
+    let samples = (batch_chunks.len() * n * chunk_steps) as f64;
+    // One untimed update warms libtorch's allocator and kernels.
+    let warm = ppo.prepare_batch(&batch_chunks)?;
+    ppo.update(&warm);
+    let updates = 2;
+    let t = Instant::now();
+    for _ in 0..updates {
+        let batch = ppo.prepare_batch(&batch_chunks)?;
+        ppo.update(&batch);
+    }
+    let learner_s = t.elapsed().as_secs_f64() / updates as f64;
+    let _ = ppo.model().dims();
+    Ok(CostRow {
+        env_ms: env_s * 1e3 / stepped,
+        inference_ms: inference_s * 1e3 / stepped,
+        learner_ms: learner_s * 1e3 / samples,
+        cores: std::thread::available_parallelism().map(|c| c.get()).unwrap_or(1),
+    })
+}
+
+/// The cost table, and each end-to-end row against the limit.
+pub fn format_costs(costs: &CostRow, rows: &[E2eRow]) -> String {
+    let mut s = String::from("| part (timed alone, 1 thread) | core-ms per sample |\n|---|---|\n");
+    for (name, ms) in [
+        ("env stepping", costs.env_ms),
+        ("actor inference", costs.inference_ms),
+        ("learner (batch + PPO update, all epochs)", costs.learner_ms),
+        ("sum", costs.env_ms + costs.inference_ms + costs.learner_ms),
+    ] {
+        s.push_str(&format!("| {name} | {ms:.3} |\n"));
+    }
+    s.push_str(&format!(
+        "\nlimit = {} cores / sum = {:.0} samples/s; learner / env = {:.2}\n\n| actor processes | env-steps/s | e2e / limit |\n|---|---|---|\n",
+        costs.cores,
+        costs.limit_samples_per_s(),
+        costs.learner_ms / costs.env_ms
+    ));
+    for r in rows {
+        s.push_str(&format!("| {} | {:.0} | {:.2} |\n", r.actors, r.env_steps_per_s(), r.env_steps_per_s() / costs.limit_samples_per_s()));
     }
     s
 }

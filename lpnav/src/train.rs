@@ -4,22 +4,22 @@
 //! One TOML file configures a run (`configs/train/*.toml`); every section
 //! has serde defaults that match the paper. `lpnav train` resolves it,
 //! writes it to `runs/<name>/config.toml`, and starts one learner and K
-//! actor processes of this same binary on a local Zenoh peer network
-//! (loopback only, nothing to start). `lpnav learner` / `lpnav actor` are
+//! actor processes of this same binary on the default local Zenoh peer
+//! network (loopback only, nothing to start; the hub port 7448 is shared
+//! with every other default lpnav process, so `lpnav telemetry` sees the
+//! actors). `lpnav learner` / `lpnav actor` are
 //! the same processes for multi-machine runs.
 use anyhow::{Context, Result};
 use lpnav_actor::{run_actor, ActorConfig};
-use lpnav_bus::{free_loopback_endpoint, Bus, BusConfig};
+use lpnav_bus::{Bus, BusConfig, LOCAL_HUB_ENDPOINT};
 use lpnav_learner::{run_learner, LearnerConfig, RunDir};
 use lpnav_model::{backbone_layout_fingerprint, BackboneConfig};
 use lpnav_ppo::PpoConfig;
 use lpnav_sim::env::EnvConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
 
 /// The `[run]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -31,11 +31,38 @@ pub struct RunSection {
     pub actors: usize,
     /// Parent directory of run directories.
     pub runs_dir: PathBuf,
+    /// Restarts of one actor in a row before `lpnav train` gives it up
+    /// (when every actor is given up the run stops with a final checkpoint).
+    /// 5: a crash that repeats five times with backoff is not transient.
+    pub max_actor_restarts: u32,
+    /// Wait before restarting a dead actor, s, doubled for each further
+    /// restart in a row up to `restart_backoff_max_s`. 1 s: a crashed
+    /// actor's port and shared memory are free again by then.
+    pub restart_backoff_s: f64,
+    /// Longest wait between restarts of one actor, s.
+    pub restart_backoff_max_s: f64,
+    /// An actor that ran this long before dying counts as healthy: its
+    /// restarts in a row start again from zero, s.
+    pub actor_healthy_after_s: f64,
+    /// How long a stop (Ctrl-C, the run's end, no actor left) waits for the
+    /// learner's final checkpoint before killing it, s. 300: a flat_g1
+    /// update plus checkpoint takes tens of seconds on a loaded 2-core host,
+    /// and a second Ctrl-C stops the wait at once.
+    pub learner_stop_timeout_s: f64,
 }
 
 impl Default for RunSection {
     fn default() -> Self {
-        Self { name: "smoke".into(), actors: 1, runs_dir: "runs".into() }
+        Self {
+            name: "smoke".into(),
+            actors: 1,
+            runs_dir: "runs".into(),
+            max_actor_restarts: 5,
+            restart_backoff_s: 1.0,
+            restart_backoff_max_s: 30.0,
+            actor_healthy_after_s: 60.0,
+            learner_stop_timeout_s: 300.0,
+        }
     }
 }
 
@@ -85,10 +112,12 @@ impl TrainFile {
 /// Network options shared by `lpnav learner` and `lpnav actor`.
 #[derive(clap::Args, Clone)]
 pub struct NetArgs {
-    /// Zenoh endpoint to listen on (learner), e.g. tcp/127.0.0.1:7448.
+    /// Zenoh endpoint to listen on (learner), e.g. tcp/0.0.0.0:7450.
+    /// Default: the single-machine hub topology of configs/zenoh/local.json5.
     #[arg(long)]
     listen: Vec<String>,
     /// Zenoh endpoint to connect to (a learner or a zenohd router).
+    /// Default: the local hub tcp/127.0.0.1:7448.
     #[arg(long)]
     connect: Vec<String>,
     /// Connect as a Zenoh client of a router rather than as a peer.
@@ -104,9 +133,15 @@ impl NetArgs {
         let mut cfg = if self.client {
             BusConfig::client_of(run, self.connect.first().map(String::as_str).unwrap_or("tcp/127.0.0.1:7447"))
         } else {
-            let listen: Vec<&str> = self.listen.iter().map(String::as_str).collect();
-            let connect: Vec<&str> = self.connect.iter().map(String::as_str).collect();
-            BusConfig::loopback(run, &listen, &connect)
+            // Flags given replace that side of the default topology only.
+            let mut cfg = BusConfig::local(run);
+            if !self.listen.is_empty() {
+                cfg = cfg.with_listen(self.listen.iter().map(String::as_str));
+            }
+            if !self.connect.is_empty() {
+                cfg = cfg.with_connect(self.connect.iter().map(String::as_str));
+            }
+            cfg
         };
         if let Some(p) = &self.zenoh_config {
             cfg = cfg.with_config_file(p.clone());
@@ -182,8 +217,13 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         file.learner.device = d.clone();
     }
     file.learner.progress = file.learner.progress && std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let dir = RunDir::create(&args.run_dir.clone().unwrap_or_else(|| file.run.runs_dir.join(&file.run.name)))
-        .context("creating the run directory")?;
+    let root = args.run_dir.clone().unwrap_or_else(|| file.run.runs_dir.join(&file.run.name));
+    // A fresh run never writes into another run's directory.
+    let dir = if args.resume {
+        RunDir::create(&root).with_context(|| format!("opening the run directory {}", root.display()))?
+    } else {
+        RunDir::create_fresh(&root)?
+    };
     std::fs::write(dir.config(), file.to_toml()?).context("writing the resolved config")?;
     let stop = stop_flag()?;
     let bus = Bus::open(&args.net.bus(&file.run.name).with_sender("learner")).context("opening the Zenoh session")?;
@@ -192,7 +232,23 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
     let s = run_learner(&bus, &dir, &file.learner, &file.ppo, &file.model, curriculum, args.resume, &stop)?;
     println!("lpnav learner: {} iterations ({}..{}) in {:.1} s", s.iterations, s.first_iteration, s.first_iteration + s.iterations, s.wall_s);
     println!("  env steps       {} ({:.0}/s), episodes {}", s.env_steps, s.env_steps as f64 / s.wall_s.max(1e-9), s.episodes);
-    println!("  actors seen     {}", s.actors_seen.iter().cloned().collect::<Vec<_>>().join(", "));
+    let names = |set: &std::collections::BTreeSet<String>| if set.is_empty() { "none".to_string() } else { set.iter().cloned().collect::<Vec<_>>().join(", ") };
+    println!("  actors seen     {}; live at the end: {}; restarts seen {}", names(&s.actors_seen), names(&s.actors_live), s.actor_restarts);
+    for (id, a) in &s.by_actor {
+        println!(
+            "  actor {id:<10} {} chunks, {} env steps ({:.0}/s), mean policy lag {:.2}, {} dropped for lag",
+            a.chunks,
+            a.samples,
+            a.samples as f64 / s.wall_s.max(1e-9),
+            a.mean_lag(),
+            a.dropped_chunks
+        );
+    }
+    println!(
+        "  chunks lost     {} in transit (sequence gaps), {} undecodable skipped",
+        s.traj_stream.missing,
+        s.traj_stream.total_decode_errors()
+    );
     let levels = &curriculum.levels_mps;
     println!(
         "  curriculum      level {} of {} (v_max {} m/s), {} episodes at it, tracking score {:.3}",
@@ -209,8 +265,9 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         );
     }
     println!("  policy lag (learner version - behaviour version), per sample:\n{}", s.lag.render());
-    if let Some(p) = &s.final_checkpoint {
-        println!("  checkpoint      {}", p.display());
+    match &s.final_checkpoint {
+        Some(p) => println!("  checkpoint      {} (written by this run)", p.display()),
+        None => println!("  checkpoint      none written by this run"),
     }
     println!("  scalars         {}\n  curves          {}", dir.scalars().display(), dir.curves().display());
     Ok(())
@@ -238,19 +295,6 @@ pub fn actor(args: ActorArgs) -> Result<()> {
     Ok(())
 }
 
-fn spawn(args: &[String]) -> Result<Child> {
-    let exe = std::env::current_exe().context("locating the lpnav binary")?;
-    Command::new(exe).args(args).spawn().context("starting a child process")
-}
-
-/// Sends SIGINT to a child (it writes a final checkpoint and exits).
-fn interrupt(child: &Child) {
-    // SAFETY: kill(2) on a pid we spawned.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGINT);
-    }
-}
-
 pub fn train(args: TrainArgs) -> Result<()> {
     let mut file = TrainFile::load(&args.config)?;
     if let Some(n) = &args.name {
@@ -269,68 +313,61 @@ pub fn train(args: TrainArgs) -> Result<()> {
             file.actor.wait_for_weights,
         );
     }
-    let dir = RunDir::create(&file.run.runs_dir.join(&file.run.name)).context("creating the run directory")?;
+    let root = file.run.runs_dir.join(&file.run.name);
+    let dir = if args.resume {
+        RunDir::create(&root).with_context(|| format!("opening the run directory {}", root.display()))?
+    } else {
+        let (dir, moved) = RunDir::create_fresh_or_dated(&root)?;
+        if let Some(what) = moved {
+            println!("lpnav train: {} holds another run ({what}); this run writes to {} (--resume continues that one)", root.display(), dir.root.display());
+        }
+        dir
+    };
     let resolved = dir.config();
     std::fs::write(&resolved, file.to_toml()?).context("writing the resolved config")?;
-    let endpoint = free_loopback_endpoint().context("finding a free loopback port")?;
-    let stop = stop_flag()?;
+    let presses = crate::supervise::interrupts()?;
     println!(
-        "lpnav train: run `{}`: 1 learner + {} actor processes x {} envs on {} (local Zenoh peers, no router)",
-        file.run.name, file.run.actors, file.actor.num_envs, endpoint
+        "lpnav train: run `{}`: 1 learner + {} actor processes x {} envs on the local hub {} (local Zenoh peers, no router)",
+        file.run.name, file.run.actors, file.actor.num_envs, LOCAL_HUB_ENDPOINT
     );
     let cfg = resolved.display().to_string();
-    let mut learner_args = vec!["learner".into(), "--config".into(), cfg.clone(), "--run-dir".into(), dir.root.display().to_string(), "--listen".into(), endpoint.clone()];
+    let mut learner_args = vec!["learner".into(), "--config".into(), cfg.clone(), "--run-dir".into(), dir.root.display().to_string()];
     if args.resume {
         learner_args.push("--resume".into());
     }
-    let mut learner = spawn(&learner_args)?;
-    let mut actors: Vec<Child> = (0..file.run.actors)
-        .map(|i| {
-            spawn(&[
-                "actor".into(),
-                "--config".into(),
-                cfg.clone(),
-                "--actor-id".into(),
-                format!("actor-{i}"),
-                "--seed".into(),
-                i.to_string(),
-                "--connect".into(),
-                endpoint.clone(),
-            ])
-        })
-        .collect::<Result<_>>()?;
-    // The learner decides when training ends; Ctrl-C ends everything.
-    let status = loop {
-        if let Some(s) = learner.try_wait()? {
-            break Some(s);
-        }
-        if stop.load(Ordering::SeqCst) {
-            interrupt(&learner);
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(100));
+    let actor_args = |i: usize, restarts: u32| -> Vec<String> {
+        vec![
+            "actor".into(),
+            "--config".into(),
+            cfg.clone(),
+            "--actor-id".into(),
+            format!("actor-{i}"),
+            "--seed".into(),
+            // A restarted actor rolls out other episodes than its first life.
+            (i as u64 + 1000 * restarts as u64).to_string(),
+        ]
     };
-    for a in &actors {
-        interrupt(a);
+    // Dropping `procs` stops every child: a failed start of actor k (or any
+    // error below) leaves neither the learner nor actors 0..k-1 running.
+    let mut procs = crate::supervise::Children::new(std::env::current_exe().context("locating the lpnav binary")?);
+    procs.spawn("learner", &learner_args)?;
+    for i in 0..file.run.actors {
+        procs
+            .spawn(&format!("actor-{i}"), &actor_args(i, 0))
+            .with_context(|| format!("the learner and the {i} actors already started were stopped"))?;
     }
-    let deadline = Instant::now() + Duration::from_secs(5);
-    let mut all: Vec<&mut Child> = actors.iter_mut().collect();
-    all.push(&mut learner);
-    for c in all {
-        loop {
-            match c.try_wait()? {
-                Some(_) => break,
-                None if Instant::now() > deadline => {
-                    let _ = c.kill();
-                    let _ = c.wait();
-                    break;
-                }
-                None => std::thread::sleep(Duration::from_millis(50)),
-            }
-        }
+    let policy = crate::supervise::Policy {
+        max_restarts: file.run.max_actor_restarts,
+        backoff_s: file.run.restart_backoff_s,
+        backoff_max_s: file.run.restart_backoff_max_s,
+        healthy_after_s: file.run.actor_healthy_after_s,
+        learner_stop_timeout_s: file.run.learner_stop_timeout_s,
+        actor_stop_timeout_s: 5.0,
+    };
+    let report = crate::supervise::supervise(&mut procs, &policy, file.run.actors, &actor_args, &presses)?;
+    print!("{}", report.render());
+    if report.all_actors_lost {
+        return Err(crate::supervise::all_lost_error(&report, dir.latest_checkpoint().map(|(_, p)| p).as_deref()));
     }
-    match status {
-        Some(s) if !s.success() => anyhow::bail!("the learner failed ({s})"),
-        _ => Ok(()),
-    }
+    crate::supervise::check_learner(&report)
 }

@@ -64,6 +64,12 @@ pub struct BackboneConfig {
     pub critic_hidden: Vec<usize>,
     /// Initial standard deviation of the action noise.
     pub init_std: f64,
+    /// The action-mean layer's initial weights are scaled by this and its
+    /// bias zeroed, so the first policy asks for the nominal pose plus noise
+    /// (CleanRL's 0.01). libtorch's default He-uniform init would start the
+    /// means at ~+-1 action unit per joint (about a quarter of each motor's
+    /// torque limit) and make them swing with every early update.
+    pub actor_output_init_scale: f64,
     pub normalizer: NormalizerConfig,
 }
 
@@ -75,10 +81,11 @@ impl Default for BackboneConfig {
             rays: RayGrid::default(),
             privileged_dim: 82,
             action_dim: 29,
-            encoder: RayEncoderConfig::default(),
+            encoder: RayEncoderConfig::inert_when_empty(),
             actor_hidden: vec![512, 256, 128],
             critic_hidden: vec![512, 256, 128],
             init_std: 1.0,
+            actor_output_init_scale: 0.01,
             normalizer: NormalizerConfig::default(),
         }
     }
@@ -127,6 +134,18 @@ impl BackboneActorCritic {
             Mlp::new(&actor / "mlp", config.proprio_dim + actor_encoder.output_dim(), &config.actor_hidden)?;
         let actor_mean =
             nn::linear(&actor / "mean", actor_mlp.output_dim() as i64, config.action_dim as i64, Default::default());
+        if !(config.actor_output_init_scale.is_finite() && config.actor_output_init_scale >= 0.0) {
+            return Err(ModelError::Config(format!(
+                "actor_output_init_scale {} must be finite and >= 0",
+                config.actor_output_init_scale
+            )));
+        }
+        tch::no_grad(|| {
+            let _ = actor_mean.ws.shallow_clone().g_mul_scalar_(config.actor_output_init_scale);
+            if let Some(b) = &actor_mean.bs {
+                let _ = b.shallow_clone().zero_();
+            }
+        });
         let log_std = actor.var("log_std", &[config.action_dim as i64], nn::Init::Const(config.init_std.ln()));
         let critic = &root / "critic";
         let critic_encoder = RayEncoder::new(&critic / "encoder", config.rays, &config.encoder)?;

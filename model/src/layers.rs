@@ -76,11 +76,37 @@ pub struct RayEncoderConfig {
     pub padding: usize,
     /// Width of the feature vector of one group (the paper's 32-D z^s).
     pub feature_dim: usize,
+    /// Feed the CNN proximity `1 - rho` (0 = no return) instead of the
+    /// normalised range `rho` (1 = no return). With proximity and no biases
+    /// a group that sees nothing gives exactly zero features and its
+    /// weights get no gradient; with `rho`, an empty view is a constant
+    /// image of ones, and Adam moves every one of the encoder's ~9k weights
+    /// by ~lr in the same direction each step, which shifts the features
+    /// (and the action means) by hundreds of lr at once (measured: a KL of
+    /// 0.01 per update at lr 1.5e-5 on the flat stage).
+    pub proximity_input: bool,
+    /// Biases in the convolutions and the projection.
+    pub bias: bool,
 }
 
 impl Default for RayEncoderConfig {
     fn default() -> Self {
-        Self { channels: vec![8, 16], strides: vec![1, 1], kernel: 3, padding: 0, feature_dim: 32 }
+        Self {
+            channels: vec![8, 16],
+            strides: vec![1, 1],
+            kernel: 3,
+            padding: 0,
+            feature_dim: 32,
+            proximity_input: false,
+            bias: true,
+        }
+    }
+}
+
+impl RayEncoderConfig {
+    /// The backbone's encoder: proximity input, no biases (see the fields).
+    pub fn inert_when_empty() -> Self {
+        Self { proximity_input: true, bias: false, ..Self::default() }
     }
 }
 
@@ -101,6 +127,7 @@ pub struct RayEncoder {
     project: nn::Linear,
     grid: RayGrid,
     feature_dim: usize,
+    proximity_input: bool,
 }
 
 impl RayEncoder {
@@ -135,8 +162,12 @@ impl RayEncoder {
                     config.kernel, config.padding
                 )));
             }
-            let conv_config =
-                nn::ConvConfig { stride: stride as i64, padding: config.padding as i64, ..Default::default() };
+            let conv_config = nn::ConvConfig {
+                stride: stride as i64,
+                padding: config.padding as i64,
+                bias: config.bias,
+                ..Default::default()
+            };
             let conv = nn::conv2d(
                 &path / format!("conv{i}"),
                 in_channels as i64,
@@ -148,8 +179,9 @@ impl RayEncoder {
             (rows, cols, in_channels) = (r, c, out_channels);
         }
         let flat = (rows * cols * in_channels) as i64;
-        let project = nn::linear(&path / "project", flat, config.feature_dim as i64, Default::default());
-        Ok(Self { convs, project, grid, feature_dim: config.feature_dim })
+        let project_config = nn::LinearConfig { bias: config.bias, ..Default::default() };
+        let project = nn::linear(&path / "project", flat, config.feature_dim as i64, project_config);
+        Ok(Self { convs, project, grid, feature_dim: config.feature_dim, proximity_input: config.proximity_input })
     }
 
     /// Width of the output: `groups * feature_dim`.
@@ -161,6 +193,9 @@ impl RayEncoder {
     pub fn forward(&self, rays: &Tensor) -> Tensor {
         let batch = rays.size()[0];
         let mut x = rays.reshape([batch * self.grid.groups as i64, 1, self.grid.rows as i64, self.grid.cols as i64]);
+        if self.proximity_input {
+            x = x.neg() + 1.0;
+        }
         for conv in &self.convs {
             x = elu_in_place(conv.forward(&x));
         }

@@ -113,9 +113,12 @@ pub struct ProxyStep {
     pub v_body: [f32; 2],
     /// Yaw rate after the step, rad/s.
     pub yaw_rate: f32,
-    /// The normalised rays the step's command was filtered against (held
-    /// at 12 Hz; taken at the start of the step).
+    /// The normalised rays the body's sensors read, ground returns included
+    /// (held at 12 Hz; taken at the start of the step).
     pub rays: RayFrame,
+    /// `rays` without the ground returns: what the filter (and the route
+    /// gate) read.
+    pub obstacle_rays: RayFrame,
     /// Whether `rays` is a new sensor reading.
     pub fresh_rays: bool,
     /// The command after the safety filter: what the body tracked.
@@ -251,11 +254,13 @@ impl ProxyBody {
         let rot = rot_z(self.pose.yaw);
         let range = self.sensor.grid().range_m;
         let geometry = &self.geometry;
-        let (rays, fresh_rays) = self.sensor.observe(dt, &mut self.rng, |out| {
-            geometry.cast_frame(base, &rot, &layout.obstacles, range, out);
+        let floor = self.sensor.floor_returns();
+        let (rays, fresh_rays) = self.sensor.observe_posed(dt, &mut self.rng, base[2], &rot, |out| {
+            geometry.cast_frame(base, &rot, &layout.obstacles, range, floor, out);
         });
         let rays = *rays;
-        let (filtered, filter) = self.filter.filter(cmd, &rays);
+        let obstacle_rays = *self.sensor.held_obstacles();
+        let (filtered, filter) = self.filter.filter(cmd, &obstacle_rays);
 
         let (v_target, w_target) = self.targets(filtered);
         let c = &self.cfg;
@@ -289,6 +294,7 @@ impl ProxyBody {
             v_body: self.v_body,
             yaw_rate: self.yaw_rate,
             rays,
+            obstacle_rays,
             fresh_rays,
             filtered,
             filter,
@@ -563,8 +569,10 @@ mod tests {
         // Front centre zones: the wall is 1.9 m ahead of the sensor.
         let centre = s0.rays[27] * 4.0;
         assert!((centre - 1.9 / 0.99).abs() < 0.05, "{centre}");
-        // The side cones (+-22.5 deg about +-y) never reach x = 2 within 4 m.
-        assert!(s0.rays[64..].iter().all(|&r| r == 1.0));
+        // The side cones (+-22.5 deg about +-y) never reach x = 2 within 4 m:
+        // their lower rows see only the floor, which the obstacle view drops.
+        assert!(s0.obstacle_rays[64..].iter().all(|&r| r == 1.0));
+        assert!(s0.rays[64..].iter().any(|&r| r < 1.0), "the side groups' bottom rows meet the floor");
         let s1 = body.step(Command::default(), &layout, 0.02);
         assert!(!s1.fresh_rays);
         assert_eq!(s1.rays, s0.rays);

@@ -194,8 +194,11 @@ impl Default for RayMounts {
             |name: &str, pos: Vec3, yaw_deg: f32| SensorMount { name: name.to_owned(), pos, yaw_deg, pitch_deg: 0.0 };
         Self {
             front: mount("front", [0.10, 0.0, 0.20], 0.0),
-            left: mount("left", [0.0, 0.10, 0.20], 90.0),
-            right: mount("right", [0.0, -0.10, 0.20], -90.0),
+            // The side groups sit at the chest's front corners: 10 cm
+            // further back they look into the upper arms (30 of 64 zones
+            // at the nominal pose, sim/tests/ray_view.rs).
+            left: mount("left", [0.10, 0.10, 0.20], 90.0),
+            right: mount("right", [0.10, -0.10, 0.20], -90.0),
         }
     }
 }
@@ -273,6 +276,43 @@ pub(crate) fn standard_normal(rng: &mut NavRng) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
+/// What the sensors make of the ground.
+///
+/// A base-aligned group ~1 m up with a 45 deg field of view meets the floor
+/// with its lower rows: the bottom row (19.7 deg down) at ~2.9 m, inside the
+/// 4 m range. A real ToF reports those returns, so training casts against
+/// the ground plane too and the backbone and planner learn on what the
+/// robot will see. The safety filter and the route gate must not brake for
+/// the floor: they read [`obstacle_frame`], where a zone whose return lies
+/// at (or beyond) the range its ray meets the ground at, given the base
+/// height and attitude of the reading, reads "no return".
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FloorConfig {
+    /// Rays return from the ground plane z = 0. Off: only obstacles return
+    /// (an idealised sensor that no real robot has).
+    pub returns: bool,
+    /// A return at least `(1 - this)` times the zone's predicted ground
+    /// range counts as the floor in the obstacle view. 0.1: absorbs a few
+    /// centimetres of base-height and attitude error at the bottom row's
+    /// 2.9 m, while a 0.8 m box stays an obstacle until ~0.1 m before the
+    /// floor line would be.
+    pub tolerance_fraction: f32,
+}
+
+impl Default for FloorConfig {
+    fn default() -> Self {
+        Self { returns: true, tolerance_fraction: 0.1 }
+    }
+}
+
+impl FloorConfig {
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        check::non_negative(&format!("{prefix}.tolerance_fraction"), self.tolerance_fraction)?;
+        check::at_most(&format!("{prefix}.tolerance_fraction"), self.tolerance_fraction, 0.5, "at most 0.5")
+    }
+}
+
 /// Everything about the three sensor groups.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -283,6 +323,8 @@ pub struct SensorConfig {
     pub mounts: RayMounts,
     /// Optional noise and dropout.
     pub noise: RayNoise,
+    /// Ground returns, and how the obstacle view discounts them.
+    pub floor: FloorConfig,
 }
 
 impl SensorConfig {
@@ -290,8 +332,24 @@ impl SensorConfig {
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
         self.grid.validate(&format!("{prefix}.grid"))?;
         self.mounts.validate(&format!("{prefix}.mounts"))?;
-        self.noise.validate(&format!("{prefix}.noise"))
+        self.noise.validate(&format!("{prefix}.noise"))?;
+        self.floor.validate(&format!("{prefix}.floor"))
     }
+}
+
+/// The obstacle view of a normalised frame: zones whose reading is the
+/// ground (at least `1 - tolerance` of the range `floor_m` says the zone's
+/// ray meets the ground at) read "no return"; everything nearer stays.
+pub fn obstacle_frame(rays: &RayFrame, floor_m: &RayFrame, grid: &RaycastGrid, tolerance: f32) -> RayFrame {
+    let mut out = *rays;
+    for (o, f) in out.iter_mut().zip(floor_m) {
+        let floor_rho = grid.normalise(*f);
+        // A NaN reading stays NaN: the filter treats it as a fault, not as floor.
+        if floor_rho < 1.0 && *o >= floor_rho * (1.0 - tolerance) {
+            *o = 1.0;
+        }
+    }
+    out
 }
 
 /// Decides, step by step, when a slower sensor produces a new reading.
@@ -381,15 +439,55 @@ impl RayGeometry {
         (origins, dirs)
     }
 
-    /// Casts all 192 rays against `boxes`, writing metres (infinity = no hit).
-    pub fn cast_frame(&self, base_pos: Vec3, base_rot: &Mat3, boxes: &[BoxObstacle], range_m: f32, out: &mut RayFrame) {
+    /// Casts all 192 rays against `boxes` (and the ground plane z = 0 when
+    /// `floor`), writing metres (infinity = no hit).
+    #[allow(clippy::too_many_arguments)]
+    pub fn cast_frame(
+        &self,
+        base_pos: Vec3,
+        base_rot: &Mat3,
+        boxes: &[BoxObstacle],
+        range_m: f32,
+        floor: bool,
+        out: &mut RayFrame,
+    ) {
         let (origins, dirs) = self.world_rays(base_pos, base_rot);
         for (g, origin) in origins.iter().enumerate() {
             for z in 0..RAY_ZONES {
                 let i = g * RAY_ZONES + z;
-                out[i] = cast_one(*origin, dirs[i], boxes, range_m);
+                let hit = cast_one(*origin, dirs[i], boxes, range_m);
+                out[i] = if floor { hit.min(ground_range(*origin, dirs[i], range_m)) } else { hit };
             }
         }
+    }
+
+    /// The range at which each zone's ray meets the ground plane z = 0 for a
+    /// base at height `base_z` with orientation `base_rot`, m (infinity if
+    /// it never does within `range_m`).
+    pub fn floor_ranges(&self, base_z: f32, base_rot: &Mat3, range_m: f32) -> RayFrame {
+        let (origins, dirs) = self.world_rays([0.0, 0.0, base_z], base_rot);
+        let mut out = [f32::INFINITY; RAY_GROUPS * RAY_ZONES];
+        for (g, origin) in origins.iter().enumerate() {
+            for z in 0..RAY_ZONES {
+                let i = g * RAY_ZONES + z;
+                out[i] = ground_range(*origin, dirs[i], range_m);
+            }
+        }
+        out
+    }
+}
+
+/// Distance along unit `dir` from `origin` to the plane z = 0, if within
+/// `range_m` and in front of the sensor; infinity otherwise.
+pub fn ground_range(origin: Vec3, dir: Vec3, range_m: f32) -> f32 {
+    if origin[2] <= 0.0 || dir[2] >= -1e-6 {
+        return f32::INFINITY;
+    }
+    let t = -origin[2] / dir[2];
+    if t <= range_m {
+        t
+    } else {
+        f32::INFINITY
     }
 }
 
@@ -399,9 +497,12 @@ impl RayGeometry {
 pub struct RaySensor {
     grid: RaycastGrid,
     noise: RayNoise,
+    floor: FloorConfig,
     geometry: RayGeometry,
     hold: SampleHold,
     held: RayFrame,
+    /// `held` with the ground returns removed (what filter and gate read).
+    held_obstacles: RayFrame,
     scratch_m: RayFrame,
 }
 
@@ -411,9 +512,11 @@ impl RaySensor {
         Ok(Self {
             grid: cfg.grid.clone(),
             noise: cfg.noise.clone(),
+            floor: cfg.floor.clone(),
             geometry: RayGeometry::new(&cfg.grid, &cfg.mounts),
             hold: SampleHold::new(cfg.grid.update_hz),
             held: [1.0; RAY_GROUPS * RAY_ZONES],
+            held_obstacles: [1.0; RAY_GROUPS * RAY_ZONES],
             scratch_m: [f32::INFINITY; RAY_GROUPS * RAY_ZONES],
         })
     }
@@ -431,11 +534,42 @@ impl RaySensor {
         &self.held
     }
 
+    /// The held frame with its ground returns removed, for the safety
+    /// filter and the route gate ([`obstacle_frame`]; the same as
+    /// [`held`](Self::held) when the readings were taken without a pose).
+    pub fn held_obstacles(&self) -> &RayFrame {
+        &self.held_obstacles
+    }
+
+    /// Whether casts should include the ground plane.
+    pub fn floor_returns(&self) -> bool {
+        self.floor.returns
+    }
+
+    /// [`observe`](Self::observe) for a body whose base height and
+    /// orientation at the reading are known: also refreshes the obstacle view.
+    pub fn observe_posed(
+        &mut self,
+        dt: f32,
+        rng: &mut NavRng,
+        base_z: f32,
+        base_rot: &Mat3,
+        cast: impl FnOnce(&mut RayFrame),
+    ) -> (&RayFrame, bool) {
+        let (_, fresh) = self.observe(dt, rng, cast);
+        if fresh && self.floor.returns {
+            let floor_m = self.geometry.floor_ranges(base_z, base_rot, self.grid.range_m);
+            self.held_obstacles = obstacle_frame(&self.held, &floor_m, &self.grid, self.floor.tolerance_fraction);
+        }
+        (&self.held, fresh)
+    }
+
     /// New episode: clears the held frame (all "no return") and makes the
     /// next observation take a fresh reading.
     pub fn reset(&mut self) {
         self.hold.reset();
         self.held = [1.0; RAY_GROUPS * RAY_ZONES];
+        self.held_obstacles = [1.0; RAY_GROUPS * RAY_ZONES];
     }
 
     /// One policy step. When a reading is due, `cast` fills raw ranges in
@@ -452,6 +586,7 @@ impl RaySensor {
             for (h, d) in self.held.iter_mut().zip(&self.scratch_m) {
                 *h = self.grid.normalise(*d);
             }
+            self.held_obstacles = self.held;
         }
         (&self.held, fresh)
     }

@@ -43,6 +43,37 @@ pub struct RewardState<'a> {
     pub terminated: bool,
     /// Policy step, s.
     pub dt: f32,
+    /// Nominal (standing) joint positions q0, rad, aligned with `joint_pos`.
+    pub joint_pos_nominal: &'a [f32],
+    /// Per-joint width of the posture kernel, rad, aligned with `joint_pos`
+    /// (see [`posture_sigma`]).
+    pub posture_sigma: &'a [f32],
+    /// Gait clock as a fraction of its period, in [0, 1): the clock the
+    /// backbone observes as (sin, cos).
+    pub gait_phase: f32,
+    /// Height of each foot (ankle-roll body origin) above its height when
+    /// standing on flat ground, m.
+    pub foot_height_m: [f32; 2],
+}
+
+/// The posture kernel's width for one G1 joint, from its name: legs and
+/// arms swing while walking, the waist should stay near its nominal angle.
+pub fn posture_sigma(joint: &str, p: &RewardParams) -> f32 {
+    if joint.starts_with("waist") {
+        p.posture_sigma_waist_rad
+    } else if joint.contains("shoulder") || joint.contains("elbow") || joint.contains("wrist") {
+        p.posture_sigma_arms_rad
+    } else {
+        p.posture_sigma_legs_rad
+    }
+}
+
+/// Whether foot `side` (0 left, 1 right) should be on the ground at gait
+/// phase `phase` in [0, 1): the left foot stands for the first
+/// `stance_fraction` of the cycle, the right foot half a cycle later.
+pub fn gait_expects_stance(phase: f32, side: usize, stance_fraction: f32) -> bool {
+    let shifted = (phase + 0.5 * side as f32).rem_euclid(1.0);
+    shifted < stance_fraction
 }
 
 /// The available terms. Names (snake_case) are stable: they key the config,
@@ -73,6 +104,24 @@ pub enum RewardTerm {
     /// Sum of squared joint velocities (not in the paper's table; available
     /// for experiments).
     JointVelL2,
+    /// 1 per step while the episode goes on (unitree_rl_gym's `alive`).
+    /// Not in the paper's table: a learning aid, weight 0 by default.
+    Alive,
+    /// exp(-(gx^2 + gy^2) / sigma^2): upright torso (mjlab's `upright`).
+    /// Learning aid, weight 0 by default.
+    Upright,
+    /// exp(-mean_j ((q_j - q0_j) / sigma_j)^2): near the nominal posture,
+    /// with per-joint widths (mjlab's `posture`). Learning aid, weight 0 by
+    /// default.
+    Posture,
+    /// Share of the two feet whose contact matches the gait clock (stance
+    /// for `gait_stance_fraction` of the cycle, the feet half a cycle apart;
+    /// unitree_rl_gym's `contact`). Learning aid, weight 0 by default.
+    FeetGaitContact,
+    /// Sum over feet in the air of (height - target)^2: lift the swing foot
+    /// to `swing_height_target_m` (unitree_rl_gym's `feet_swing_height`).
+    /// Learning aid, weight 0 by default.
+    FeetSwingHeight,
 }
 
 impl RewardTerm {
@@ -90,6 +139,11 @@ impl RewardTerm {
             Self::FeetCollision => "feet_collision",
             Self::InPlaceTurnBonus => "in_place_turn_bonus",
             Self::JointVelL2 => "joint_vel_l2",
+            Self::Alive => "alive",
+            Self::Upright => "upright",
+            Self::Posture => "posture",
+            Self::FeetGaitContact => "feet_gait_contact",
+            Self::FeetSwingHeight => "feet_swing_height",
         }
     }
 
@@ -144,6 +198,32 @@ impl RewardTerm {
                 toward * kernel(planar_speed, p.in_place_turn_speed_sigma_mps)
             }
             Self::JointVelL2 => s.joint_vel.iter().map(|v| v * v).sum(),
+            Self::Alive => f32::from(u8::from(!s.terminated)),
+            Self::Upright => {
+                let tilt2 = s.projected_gravity_b[0].powi(2) + s.projected_gravity_b[1].powi(2);
+                (-tilt2 / (p.upright_sigma * p.upright_sigma)).exp()
+            }
+            Self::Posture => {
+                let n = s.joint_pos.len().max(1) as f32;
+                let sum: f32 = s
+                    .joint_pos
+                    .iter()
+                    .zip(s.joint_pos_nominal)
+                    .zip(s.posture_sigma)
+                    .map(|((q, q0), sigma)| ((q - q0) / sigma).powi(2))
+                    .sum();
+                (-sum / n).exp()
+            }
+            Self::FeetGaitContact => {
+                let matching = (0..2)
+                    .filter(|&side| s.foot_contact[side] == gait_expects_stance(s.gait_phase, side, p.gait_stance_fraction))
+                    .count();
+                matching as f32 / 2.0
+            }
+            Self::FeetSwingHeight => (0..2)
+                .filter(|&side| !s.foot_contact[side])
+                .map(|side| (s.foot_height_m[side] - p.swing_height_target_m).powi(2))
+                .sum(),
         }
     }
 }
@@ -188,6 +268,21 @@ pub struct RewardParams {
     /// ground friction stays below ~1x the load, so only a vertical face
     /// (an obstacle, a step edge) produces it.
     pub stumble_force_ratio: f32,
+    /// Width of the `upright` kernel on |g_xy| (sin of the tilt). 0.25:
+    /// a 14 deg tilt keeps e^-1 of the term.
+    pub upright_sigma: f32,
+    /// `posture` width for leg joints, rad. 0.3: walking moves hips and
+    /// knees by a few tenths of a radian (mjlab uses 0.08-0.35 walking).
+    pub posture_sigma_legs_rad: f32,
+    /// `posture` width for the waist, rad: it should barely move.
+    pub posture_sigma_waist_rad: f32,
+    /// `posture` width for arm joints, rad: arms swing freely.
+    pub posture_sigma_arms_rad: f32,
+    /// Share of the gait cycle a foot stands, for `feet_gait_contact`.
+    /// 0.55 (unitree_rl_gym): a short double-support phase at each switch.
+    pub gait_stance_fraction: f32,
+    /// Swing-foot height target above standing, m (unitree_rl_gym: 0.08).
+    pub swing_height_target_m: f32,
 }
 
 impl Default for RewardParams {
@@ -202,6 +297,12 @@ impl Default for RewardParams {
             soft_joint_limit_factor: 0.9,
             contact_force_threshold_n: 1.0,
             stumble_force_ratio: 5.0,
+            upright_sigma: 0.25,
+            posture_sigma_legs_rad: 0.3,
+            posture_sigma_waist_rad: 0.1,
+            posture_sigma_arms_rad: 0.3,
+            gait_stance_fraction: 0.55,
+            swing_height_target_m: 0.08,
         }
     }
 }
@@ -223,7 +324,14 @@ impl RewardParams {
         check::positive(&format!("{prefix}.soft_joint_limit_factor"), self.soft_joint_limit_factor)?;
         check::at_most(&format!("{prefix}.soft_joint_limit_factor"), self.soft_joint_limit_factor, 1.0, "in (0, 1]")?;
         check::non_negative(&format!("{prefix}.contact_force_threshold_n"), self.contact_force_threshold_n)?;
-        check::positive(&format!("{prefix}.stumble_force_ratio"), self.stumble_force_ratio)
+        check::positive(&format!("{prefix}.stumble_force_ratio"), self.stumble_force_ratio)?;
+        check::positive(&format!("{prefix}.upright_sigma"), self.upright_sigma)?;
+        check::positive(&format!("{prefix}.posture_sigma_legs_rad"), self.posture_sigma_legs_rad)?;
+        check::positive(&format!("{prefix}.posture_sigma_waist_rad"), self.posture_sigma_waist_rad)?;
+        check::positive(&format!("{prefix}.posture_sigma_arms_rad"), self.posture_sigma_arms_rad)?;
+        check::positive(&format!("{prefix}.gait_stance_fraction"), self.gait_stance_fraction)?;
+        check::at_most(&format!("{prefix}.gait_stance_fraction"), self.gait_stance_fraction, 1.0, "in (0, 1]")?;
+        check::non_negative(&format!("{prefix}.swing_height_target_m"), self.swing_height_target_m)
     }
 }
 
@@ -269,6 +377,13 @@ impl Default for RewardConfig {
             (BodyCollision, -1.0),
             (FeetCollision, -0.5),
             (InPlaceTurnBonus, 1.0),
+            // Learning aids beyond the paper's table, off by default: a
+            // training config gives them weight (configs/train/g1_backbone.toml).
+            (Alive, 0.0),
+            (Upright, 0.0),
+            (Posture, 0.0),
+            (FeetGaitContact, 0.0),
+            (FeetSwingHeight, 0.0),
         ]
         .map(|(term, weight)| WeightedTerm { term, weight })
         .to_vec();
@@ -326,6 +441,8 @@ impl RewardManager {
         let pairs = [
             ("joint_limits", "joint_pos", s.joint_limits.len(), s.joint_pos.len()),
             ("last_action", "action", s.last_action.len(), s.action.len()),
+            ("joint_pos_nominal", "joint_pos", s.joint_pos_nominal.len(), s.joint_pos.len()),
+            ("posture_sigma", "joint_pos", s.posture_sigma.len(), s.joint_pos.len()),
         ];
         for (field, against, found, expected) in pairs {
             if found != expected {
@@ -427,6 +544,10 @@ mod tests {
             body_obstacle_force_n: 0.0,
             terminated: false,
             dt: 0.02,
+            joint_pos_nominal: &[0.0, 1.0],
+            posture_sigma: &[0.5, 0.5],
+            gait_phase: 0.0,
+            foot_height_m: [0.0; 2],
         }
     }
 
@@ -533,7 +654,7 @@ mod tests {
     fn manager_weights_scales_by_dt_and_names_terms() {
         let m = RewardManager::new(RewardConfig::default()).unwrap();
         assert_eq!(m.term_names()[0], "track_ang_vel_cmd");
-        assert_eq!(m.term_names().len(), 10);
+        assert_eq!(m.term_names().len(), 15);
         let mut s = state();
         s.terminated = true;
         let out = m.compute(&s).unwrap();
@@ -562,7 +683,7 @@ mod tests {
         let mut cfg = RewardConfig::default();
         cfg.terms.push(WeightedTerm { term: RewardTerm::FootSlip, weight: 1.0 });
         let e = RewardManager::new(cfg).unwrap_err().to_string();
-        assert!(e.contains("reward.terms[10]") && e.contains("foot_slip"), "{e}");
+        assert!(e.contains("reward.terms[15]") && e.contains("foot_slip"), "{e}");
         let m = RewardManager::new(RewardConfig::default()).unwrap();
         let mut s = state();
         s.joint_limits = &LIMITS[..1];
@@ -574,8 +695,54 @@ mod tests {
     }
 
     #[test]
+    fn learning_aids_alive_upright_and_posture() {
+        let mut s = state();
+        assert!(close(raw(RewardTerm::Alive, &s), 1.0));
+        assert!(close(raw(RewardTerm::Upright, &s), 1.0));
+        assert!(close(raw(RewardTerm::Posture, &s), 1.0));
+        s.terminated = true;
+        assert!(close(raw(RewardTerm::Alive, &s), 0.0));
+        // Tilted by asin(0.25): the upright kernel's e^-1 point.
+        s.projected_gravity_b = [0.25, 0.0, -(1.0f32 - 0.0625).sqrt()];
+        assert!(close(raw(RewardTerm::Upright, &s), (-1.0f32).exp()));
+        // One of two joints a full sigma off: exp(-1/2).
+        s.joint_pos = &[0.5, 1.0];
+        assert!(close(raw(RewardTerm::Posture, &s), (-0.5f32).exp()));
+        let p = RewardParams::default();
+        assert_eq!(posture_sigma("waist_yaw_joint", &p), p.posture_sigma_waist_rad);
+        assert_eq!(posture_sigma("left_elbow_joint", &p), p.posture_sigma_arms_rad);
+        assert_eq!(posture_sigma("right_knee_joint", &p), p.posture_sigma_legs_rad);
+    }
+
+    #[test]
+    fn gait_contact_follows_the_clock_with_feet_half_a_cycle_apart() {
+        assert!(gait_expects_stance(0.1, 0, 0.55) && !gait_expects_stance(0.1, 1, 0.55));
+        assert!(!gait_expects_stance(0.7, 0, 0.55) && gait_expects_stance(0.7, 1, 0.55));
+        // Double support around the switch: both stand at 0.52 (right from 0.5).
+        assert!(gait_expects_stance(0.52, 0, 0.55) && gait_expects_stance(0.52, 1, 0.55));
+        let mut s = state();
+        s.gait_phase = 0.1;
+        s.foot_contact = [true, false];
+        assert!(close(raw(RewardTerm::FeetGaitContact, &s), 1.0));
+        s.foot_contact = [true, true];
+        assert!(close(raw(RewardTerm::FeetGaitContact, &s), 0.5));
+        s.foot_contact = [false, true];
+        assert!(close(raw(RewardTerm::FeetGaitContact, &s), 0.0));
+    }
+
+    #[test]
+    fn swing_height_counts_only_feet_in_the_air() {
+        let mut s = state();
+        s.foot_contact = [true, false];
+        s.foot_height_m = [0.0, 0.03];
+        assert!(close(raw(RewardTerm::FeetSwingHeight, &s), 0.05f32.powi(2)));
+        s.foot_contact = [true, true];
+        assert!(close(raw(RewardTerm::FeetSwingHeight, &s), 0.0));
+    }
+
+    #[test]
     fn names_match_the_serde_names() {
-        for t in [RewardTerm::TrackAngVelCmd, RewardTerm::InPlaceTurnBonus, RewardTerm::JointVelL2] {
+        for t in [RewardTerm::TrackAngVelCmd, RewardTerm::InPlaceTurnBonus, RewardTerm::JointVelL2, RewardTerm::FeetGaitContact] {
             let w = WeightedTerm { term: t, weight: 1.0 };
             let text = toml::to_string(&w).unwrap();
             assert!(text.contains(&format!("term = \"{}\"", t.name())), "{text}");

@@ -521,6 +521,45 @@ pub struct UpdateStats {
     pub samples_per_second: f64,
     /// Version of the weights after the update.
     pub version: u64,
+    /// Gaussian KL(behaviour || current) of the first mini-batch before any
+    /// step of this update: ~0 for on-policy data (anything larger means the
+    /// actor and the learner disagree about the policy, or the data lags).
+    pub kl_before_update: f64,
+    /// Gaussian KL(behaviour || current) after each epoch, measured on the
+    /// first mini-batch of the next epoch (after the last: on one extra
+    /// mini-batch, no gradient).
+    pub kl_after_epoch: Vec<f64>,
+    /// Action dimension that carries the largest share of the final KL.
+    pub kl_top_dim: usize,
+    /// Its share of the final KL, in [0, 1].
+    pub kl_top_dim_share: f64,
+    /// Share of the final KL that comes from moved means (the rest from
+    /// changed standard deviations), in [0, 1].
+    pub kl_mean_share: f64,
+    /// Raw (unstandardised) GAE advantages over the batch: mean and std.
+    pub advantage_mean: f64,
+    pub advantage_std: f64,
+    /// The learner's values before the update: mean and std.
+    pub value_mean: f64,
+    pub value_std: f64,
+    /// Std of the value targets.
+    pub return_std: f64,
+}
+
+/// Per-dimension Gaussian KL(old || new) `[A]` averaged over samples, and
+/// the part of it due to the means alone.
+fn kl_per_dimension(old_mean: &Tensor, old_std: &Tensor, new_mean: &Tensor, new_std: &Tensor) -> (Vec<f64>, Vec<f64>) {
+    tch::no_grad(|| {
+        let var_new = new_std.square() * 2.0;
+        let mean_part = (old_mean - new_mean).square() / &var_new;
+        let total = (new_std / old_std).log() + old_std.square() / &var_new - 0.5 + &mean_part;
+        let avg = |t: &Tensor| -> Vec<f64> {
+            let v = t.mean_dim(0, false, Kind::Double);
+            let n = v.size()[0] as usize;
+            (0..n).map(|i| v.double_value(&[i as i64])).collect()
+        };
+        (avg(&total), avg(&mean_part))
+    })
 }
 
 /// A PPO learner: the network, its optimiser and the schedule state.
@@ -593,13 +632,15 @@ impl<M: ActorCritic> Ppo<M> {
         let mini_batch = batch_size.div_ceil(config.num_mini_batches).max(1);
         let device = self.model.device();
         let mut sums = StatSums::default();
+        let mut kl_before_update = f64::NAN;
+        let mut kl_after_epoch = Vec::with_capacity(config.num_epochs);
         // Each step leaves the gradients at zero for the next; this clears
         // any a caller's own backward pass left behind.
         self.optimizer.zero_grad();
 
         for epoch in 0..config.num_epochs {
             let order = shuffled_indices(batch_size, mix_seed(config.seed, self.version, epoch as u64));
-            for indices in order.chunks(mini_batch) {
+            for (mb, indices) in order.chunks(mini_batch).enumerate() {
                 let index = Tensor::from_slice(indices).to_device(device);
                 let pick = |t: &Tensor| t.index_select(0, &index);
                 let eval = self.model.evaluate(&pick(&batch.obs), &pick(&batch.critic_obs), &pick(&batch.actions));
@@ -610,6 +651,13 @@ impl<M: ActorCritic> Ppo<M> {
                         .mean(Kind::Float)
                         .double_value(&[])
                 });
+                if mb == 0 {
+                    if epoch == 0 {
+                        kl_before_update = gaussian_kl;
+                    } else {
+                        kl_after_epoch.push(gaussian_kl);
+                    }
+                }
                 self.learning_rate = adapt_learning_rate(self.learning_rate, gaussian_kl, &config);
 
                 let mut advantages = pick(&batch.advantages);
@@ -647,6 +695,32 @@ impl<M: ActorCritic> Ppo<M> {
                 });
             }
         }
+        // The KL after the last epoch, and where it comes from, on the first
+        // mini-batch of a fresh shuffle (forward only).
+        let (mut kl_top_dim, mut kl_top_dim_share, mut kl_mean_share) = (0, f64::NAN, f64::NAN);
+        if batch_size > 0 {
+            let order = shuffled_indices(batch_size, mix_seed(config.seed, self.version, config.num_epochs as u64));
+            let index = Tensor::from_slice(&order[..mini_batch.min(batch_size)]).to_device(device);
+            let pick = |t: &Tensor| t.index_select(0, &index);
+            let (mean, std) = tch::no_grad(|| {
+                let mean = self.model.action_mean(&pick(&batch.obs));
+                let std = self.model.log_std().exp().expand_as(&mean);
+                (mean, std)
+            });
+            let (total, mean_part) = kl_per_dimension(&pick(&batch.old_means), &pick(&batch.old_stds), &mean, &std);
+            let sum: f64 = total.iter().sum();
+            kl_after_epoch.push(sum);
+            if let Some((dim, top)) = total.iter().copied().enumerate().max_by(|a, b| a.1.total_cmp(&b.1)) {
+                kl_top_dim = dim;
+                kl_top_dim_share = if sum > 0.0 { top / sum } else { f64::NAN };
+            }
+            kl_mean_share = if sum > 0.0 { mean_part.iter().sum::<f64>() / sum } else { f64::NAN };
+        }
+        let moments = |t: &Tensor| tch::no_grad(|| (t.mean(Kind::Double).double_value(&[]), t.std(false).to_kind(Kind::Double).double_value(&[])));
+        let (advantage_mean, advantage_std) = moments(&batch.advantages);
+        let (value_mean, value_std) = moments(&batch.values);
+        let (_, return_std) = moments(&batch.returns);
+
         self.version += 1;
         let seconds = started.elapsed().as_secs_f64();
         let n = sums.steps.max(1) as f64;
@@ -666,6 +740,16 @@ impl<M: ActorCritic> Ppo<M> {
             seconds,
             samples_per_second: (batch_size * config.num_epochs) as f64 / seconds.max(1e-12),
             version: self.version,
+            kl_before_update,
+            kl_after_epoch,
+            kl_top_dim,
+            kl_top_dim_share,
+            kl_mean_share,
+            advantage_mean,
+            advantage_std,
+            value_mean,
+            value_std,
+            return_std,
         }
     }
 

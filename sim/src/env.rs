@@ -162,6 +162,12 @@ pub struct G1Env {
     /// f32 copies of the joint state for the reward terms (reused buffers).
     joint_pos_f32: Vec<f32>,
     joint_vel_f32: Vec<f32>,
+    /// q0 in f32 and the per-joint posture widths, for the reward terms.
+    joint_pos_nominal_f32: Vec<f32>,
+    posture_sigma: Vec<f32>,
+    /// Height of the feet's body origins at the nominal standing pose, m:
+    /// the zero of the swing-height term.
+    foot_rest_z: f32,
     /// Command before and after the safety filter, and the filter's state.
     raw_cmd: Command,
     cmd: Command,
@@ -174,6 +180,11 @@ pub struct G1Env {
     /// Critic observation of the state the last time-out ended in.
     pub terminal_critic_obs: Vec<f32>,
     finished: Option<FinishedEpisode>,
+}
+
+/// A row-major f64 rotation as the nav crate's f32 matrix.
+fn mat3(r: &[f64; 9]) -> lpnav_nav::raygrid::Mat3 {
+    [[r[0] as f32, r[1] as f32, r[2] as f32], [r[3] as f32, r[4] as f32, r[5] as f32], [r[6] as f32, r[7] as f32, r[8] as f32]]
 }
 
 fn f32s(v: [f64; 3]) -> [f32; 3] {
@@ -189,7 +200,7 @@ impl G1Env {
         let g1 = G1::configure(&mut model, &cfg.robot)?;
         let pool = ObstaclePool::find(&model);
         let geometry = RayGeometry::new(&cfg.nav.sensors.grid, &cfg.nav.sensors.mounts);
-        let caster = TofCaster::from_geometry(&geometry, cfg.nav.sensors.grid.range_m);
+        let caster = TofCaster::from_geometry(&geometry, cfg.nav.sensors.grid.range_m).with_floor(cfg.nav.sensors.floor.returns);
         let rewards = RewardManager::new(cfg.nav.reward.clone())?;
         let sums = RewardSums::new(&rewards);
         let data = Data::new(&model);
@@ -216,6 +227,13 @@ impl G1Env {
             joint_limits: g1.limits.iter().map(|l| [l[0] as f32, l[1] as f32]).collect(),
             joint_pos_f32: vec![0.0; 29],
             joint_vel_f32: vec![0.0; 29],
+            joint_pos_nominal_f32: g1.q0.iter().map(|&q| q as f32).collect(),
+            posture_sigma: g1
+                .joint_names
+                .iter()
+                .map(|name| lpnav_nav::reward::posture_sigma(name, &cfg.nav.reward.params))
+                .collect(),
+            foot_rest_z: 0.0,
             raw_cmd: Command::default(),
             cmd: Command::default(),
             filter_state: FilterState::default(),
@@ -237,6 +255,7 @@ impl G1Env {
             caster,
         };
         env.reset()?;
+        env.foot_rest_z = env.g1.feet.iter().map(|&f| env.data.xpos(f)[2] as f32).fold(f32::INFINITY, f32::min);
         Ok(env)
     }
 
@@ -258,7 +277,8 @@ impl G1Env {
         self.start_episode(layout.clone(), route_length)?;
         let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
         let (boxes, geoms) = (&self.layout.obstacles, &self.pool.geoms);
-        self.sensor.observe(0.0, &mut self.rng, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
+        let (base_z, rot) = (state.base_pos[2] as f32, mat3(&state.base_rot));
+        self.sensor.observe_posed(0.0, &mut self.rng, base_z, &rot, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
         self.update_command(None);
         Ok(())
     }
@@ -320,6 +340,11 @@ impl G1Env {
     pub fn rays(&self) -> &RayFrame {
         self.sensor.held()
     }
+    /// The held rays without their ground returns: what the safety filter
+    /// and the teacher's route gate read.
+    pub fn obstacle_rays(&self) -> &RayFrame {
+        self.sensor.held_obstacles()
+    }
     /// Command before the safety filter, after it, and the filter's state.
     /// The ToF caster and pool geoms (for tests that compare casting paths).
     pub fn tof(&self) -> (&TofCaster, &[usize]) {
@@ -353,7 +378,7 @@ impl G1Env {
             Driver::TrainingCommand => self.command_source.update(self.pose(), 0.0, &mut self.rng),
             Driver::GoalSeeking => Command { dpsi: body_bearing(self.pose(), self.layout.goal), speed: self.nav_speed },
         });
-        let (cmd, state) = self.filter.filter(raw, self.sensor.held());
+        let (cmd, state) = self.filter.filter(raw, self.sensor.held_obstacles());
         self.raw_cmd = raw;
         self.cmd = cmd;
         self.filter_state = state;
@@ -428,6 +453,10 @@ impl G1Env {
             body_obstacle_force_n: if self.state.body_obstacle_contact { self.state.obstacle_force as f32 } else { 0.0 },
             terminated: failed,
             dt,
+            joint_pos_nominal: &self.joint_pos_nominal_f32,
+            posture_sigma: &self.posture_sigma,
+            gait_phase: (self.time_s / self.cfg.gait_period_s).rem_euclid(1.0),
+            foot_height_m: self.g1.feet.map(|f| self.data.xpos(f)[2] as f32 - self.foot_rest_z),
         };
         if diverged {
             self.reward_out.terms.fill(0.0);
@@ -475,7 +504,8 @@ impl G1Env {
             None => {
                 let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
                 let (boxes, geoms) = (&self.layout.obstacles, &self.pool.geoms);
-                self.sensor.observe(dt, &mut self.rng, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
+                let (base_z, rot) = (state.base_pos[2] as f32, mat3(&state.base_rot));
+                self.sensor.observe_posed(dt, &mut self.rng, base_z, &rot, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
                 self.update_command(None);
             }
         }

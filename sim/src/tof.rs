@@ -23,6 +23,9 @@ pub struct MountedGrid {
 pub struct TofCaster {
     pub grids: Vec<MountedGrid>,
     pub range: f64,
+    /// Rays also return from the ground plane z = 0 (the training scene's
+    /// floor), analytically: cheaper than `mj_ray` and exact for a plane.
+    pub floor: bool,
     mask: [bool; NGROUP],
 }
 
@@ -30,7 +33,7 @@ impl TofCaster {
     pub fn new(grids: Vec<MountedGrid>, range: f64) -> Self {
         let mut mask = [false; NGROUP];
         mask[OBSTACLE_GROUP as usize] = true;
-        Self { grids, range, mask }
+        Self { grids, range, floor: false, mask }
     }
 
     /// Writes the distance of each zone in metres into `out` (len = 64 per
@@ -50,6 +53,15 @@ impl TofCaster {
             })
             .collect();
         Self::new(grids, range_m as f64)
+    }
+
+    /// The same caster with ground returns on or off.
+    pub fn with_floor(mut self, floor: bool) -> Self {
+        self.floor = floor;
+        if floor {
+            self.mask[crate::scene::FLOOR_GROUP as usize] = true;
+        }
+        self
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -79,7 +91,10 @@ impl TofCaster {
             );
             for d in &g.dirs_base {
                 let w = body_to_world(base_rot, *d);
-                let hit = near.iter().filter_map(|&geom| data.ray_geom(model, geom, origin, w)).fold(f64::INFINITY, f64::min);
+                let mut hit = near.iter().filter_map(|&geom| data.ray_geom(model, geom, origin, w)).fold(f64::INFINITY, f64::min);
+                if self.floor && origin[2] > 0.0 && w[2] < -1e-9 {
+                    hit = hit.min(-origin[2] / w[2]);
+                }
                 out[k] = if hit <= self.range { hit as f32 } else { f32::INFINITY };
                 k += 1;
             }

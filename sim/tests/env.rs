@@ -44,7 +44,7 @@ fn front_rays_hit_a_known_wall_where_geometry_says() {
     let s = env.state();
     let rot = s.base_rot;
     let range = cfg.nav.sensors.grid.range_m;
-    let rays = *env.rays();
+    let rays = *env.obstacle_rays();
     let mut checked = 0;
     for z in 0..RAY_ZONES_PER_GROUP {
         let d = geo.dirs_base[z];
@@ -87,7 +87,7 @@ fn mujoco_rays_agree_with_the_analytic_box_caster() {
         let r = s.base_rot.map(|x| x as f32);
         let rot = [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]];
         let mut analytic = [0f32; 192];
-        geo.cast_frame(s.base_pos.map(|x| x as f32), &rot, &env.layout().obstacles, cfg.nav.sensors.grid.range_m, &mut analytic);
+        geo.cast_frame(s.base_pos.map(|x| x as f32), &rot, &env.layout().obstacles, cfg.nav.sensors.grid.range_m, cfg.nav.sensors.floor.returns, &mut analytic);
         let range = cfg.nav.sensors.grid.range_m;
         let mut hits = 0;
         for i in 0..192 {

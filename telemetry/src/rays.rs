@@ -45,13 +45,13 @@ impl RayTable {
     }
 
     /// Three 8x8 groups with a 45 deg square field of view and 4 m range:
-    /// front at (0.10, 0, 0.20) m looking ahead, left at (0, 0.10, 0.20)
+    /// front at (0.10, 0, 0.20) m looking ahead, left at (0.10, 0.10, 0.20)
     /// looking left (yaw +90 deg), right mirrored; row 0 at the top,
     /// column 0 leftmost seen from behind the sensor.
     pub fn builtin() -> Self {
         let fov = 45f32.to_radians();
         let mounts: [([f32; 3], f32); RAY_GROUPS] =
-            [([0.10, 0.0, 0.20], 0.0), ([0.0, 0.10, 0.20], 90f32.to_radians()), ([0.0, -0.10, 0.20], (-90f32).to_radians())];
+            [([0.10, 0.0, 0.20], 0.0), ([0.10, 0.10, 0.20], 90f32.to_radians()), ([0.10, -0.10, 0.20], (-90f32).to_radians())];
         let mut origins = Vec::with_capacity(RAY_COUNT);
         let mut directions = Vec::with_capacity(RAY_COUNT);
         for (pos, yaw) in mounts {

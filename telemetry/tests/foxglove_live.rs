@@ -100,7 +100,11 @@ fn a_foxglove_websocket_client_decodes_pose_and_rays_at_the_published_rate() {
             if suffix == "pose" {
                 assert_eq!(sample["frame_id"], "world");
                 let p: [f64; 3] = serde_json::from_value(sample["position"].clone()).expect("position");
-                assert!(positions.contains(&p), "decoded position {p:?} was never published");
+                let nearest = positions
+                    .iter()
+                    .map(|q| (0..3).map(|k| (q[k] - p[k]).abs()).fold(0.0, f64::max))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(nearest < 1e-6, "decoded position {p:?} was never published (nearest off by {nearest})");
             } else {
                 assert_eq!(sample["frame_id"].as_str(), Some(format!("{key}/base").as_str()));
                 assert_eq!(sample["point_stride"], 12);

@@ -56,8 +56,8 @@ fn collector_and_distiller_processes_train_a_planner_that_deploys() {
     assert!(started.elapsed() < Duration::from_secs(30), "SIGINT ends the collector");
 
     // The distiller wrote its outputs; its scalars show training.
-    let csv = std::fs::read_to_string(run_dir.join("distill.csv")).expect("distill.csv");
-    assert!(csv.lines().count() >= 3, "{csv}");
+    let rows = lpnav_distill::read_distill_csv(&run_dir.join("distill.csv")).expect("distill.csv");
+    assert!(rows.len() >= 2, "{rows:?}");
     assert!(run_dir.join("config.toml").is_file());
     let weights = run_dir.join("planner-dr.safetensors");
     assert!(weights.is_file(), "final planner weights");

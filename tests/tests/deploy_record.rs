@@ -59,6 +59,7 @@ fn sim_robot_runtime_and_recorder_as_processes_then_replay() {
     println!("{deploy_log}");
     assert!(started.elapsed() >= Duration::from_secs_f64(SECONDS * 0.95), "paced to the wall clock");
     assert!(deploy_log.contains("500 steps"), "{deploy_log}");
+    assert!(deploy_log.contains("safe stop (end of the run): robot `sim` in damping"), "the run ends in damping: {deploy_log}");
     assert!(dir.path().join("deploy-out/deploy_config.toml").is_file(), "resolved config written");
     std::thread::sleep(Duration::from_millis(1500));
     recorder.signal(libc::SIGINT);

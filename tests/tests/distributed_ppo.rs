@@ -28,10 +28,9 @@ fn output(mut g: ChildGuard) -> (bool, String) {
     (out.status.success(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
 }
 
-/// Rows of scalars.csv as (iteration, policy_loss, value_loss).
-fn scalars(run_dir: &Path) -> Vec<Vec<f64>> {
-    let text = std::fs::read_to_string(run_dir.join("scalars.csv")).unwrap_or_default();
-    text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect()
+/// Rows of scalars.csv (indexable by column: 0 iteration, 6 policy loss, ...).
+fn scalars(run_dir: &Path) -> Vec<lpnav_learner::curves::ScalarRow> {
+    lpnav_learner::curves::read_rows(&run_dir.join("scalars.csv"))
 }
 
 #[test]

@@ -45,5 +45,14 @@ fn recorded_chunk_has_unit_ratio_under_the_same_weights() {
     let eval = ppo.model().evaluate(&batch.obs, &batch.critic_obs, &batch.actions);
     let diff = (&eval.log_prob - &batch.old_log_probs).abs().max().double_value(&[]);
     assert!(diff < 1e-3, "ratio != 1 at lag 0: max |log ratio| = {diff}");
-    let _ = ppo.model_mut();
+    // The update's own diagnostics say the same: no KL before the first step,
+    // then one reading per epoch, explained by dimension and by part.
+    let stats = ppo.update(&batch);
+    assert!(stats.kl_before_update.abs() < 1e-6, "KL before any step = {}", stats.kl_before_update);
+    assert_eq!(stats.kl_after_epoch.len(), ppo.config().num_epochs);
+    assert!(stats.kl_after_epoch.iter().all(|k| k.is_finite() && *k >= -1e-9), "{:?}", stats.kl_after_epoch);
+    assert!(*stats.kl_after_epoch.last().unwrap() > stats.kl_before_update, "the update moved the policy");
+    assert!(stats.kl_top_dim < 29 && (0.0..=1.0).contains(&stats.kl_top_dim_share), "{stats:?}");
+    assert!((0.0..=1.0 + 1e-9).contains(&stats.kl_mean_share), "{stats:?}");
+    assert!(stats.advantage_std > 0.0 && stats.return_std > 0.0 && stats.value_std.is_finite(), "{stats:?}");
 }

@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 /// A peer listening on a fresh loopback endpoint (returned too).
 pub fn hub(sender: &str) -> (Bus, String) {
     let endpoint = free_loopback_endpoint().expect("free port");
-    let bus = Bus::open(&BusConfig::loopback("test", &[endpoint.as_str()], &[]).with_sender(sender)).expect("open hub");
+    let bus =
+        Bus::open(&BusConfig::loopback("test", &[endpoint.as_str()], &[]).with_sender(sender))
+            .expect("open hub");
     (bus, endpoint)
 }
 
@@ -25,8 +27,18 @@ pub fn member(endpoint: &str, sender: &str) -> Bus {
 
 /// Asserts two decoded streams are equal, reporting the first difference
 /// briefly (a full Telemetry dump is thousands of lines).
-pub fn assert_same_stream(got: &[(String, Envelope<Telemetry>)], want: &[(String, Envelope<Telemetry>)], what: &str) {
-    assert_eq!(got.len(), want.len(), "{what}: {} messages, expected {}", got.len(), want.len());
+pub fn assert_same_stream(
+    got: &[(String, Envelope<Telemetry>)],
+    want: &[(String, Envelope<Telemetry>)],
+    what: &str,
+) {
+    assert_eq!(
+        got.len(),
+        want.len(),
+        "{what}: {} messages, expected {}",
+        got.len(),
+        want.len()
+    );
     if let Some(i) = got.iter().zip(want).position(|(g, w)| g != w) {
         panic!(
             "{what}: message {i} differs: got {} seq {}, expected {} seq {}",
@@ -36,12 +48,18 @@ pub fn assert_same_stream(got: &[(String, Envelope<Telemetry>)], want: &[(String
 }
 
 /// Demo publishers for `streams` streams of source `source`.
-pub fn demo_publishers(bus: &Bus, source: &str, streams: usize) -> Vec<(String, Publisher<Telemetry>)> {
+pub fn demo_publishers(
+    bus: &Bus,
+    source: &str,
+    streams: usize,
+) -> Vec<(String, Publisher<Telemetry>)> {
     let keys = Keys::new(source).expect("source");
     (0..streams)
         .map(|i| {
             let key = keys.telemetry(&format!("s{i}"));
-            let p = bus.publisher_as::<Telemetry>(&key, &format!("s{i}")).expect("publisher");
+            let p = bus
+                .publisher_as::<Telemetry>(&key, &format!("s{i}"))
+                .expect("publisher");
             (key, p)
         })
         .collect()
@@ -77,7 +95,9 @@ pub fn publish_from(
             sent.push((key.clone(), seq, Instant::now()));
         }
         tick += 1;
-        if let Some(wait) = (start + period.mul_f64(tick as f64)).checked_duration_since(Instant::now()) {
+        if let Some(wait) =
+            (start + period.mul_f64(tick as f64)).checked_duration_since(Instant::now())
+        {
             std::thread::sleep(wait);
         }
     }
@@ -87,21 +107,32 @@ pub fn publish_from(
 /// Waits until every publisher has a matching subscriber.
 pub fn await_subscribers(publishers: &[(String, Publisher<Telemetry>)]) {
     for (key, p) in publishers {
-        assert!(p.wait_for_subscribers(Duration::from_secs(15)).expect("matching"), "no subscriber on {key} within 15 s");
+        assert!(
+            p.wait_for_subscribers(Duration::from_secs(15))
+                .expect("matching"),
+            "no subscriber on {key} within 15 s"
+        );
     }
 }
 
 pub fn decode_all(messages: &[(String, Vec<u8>)]) -> Vec<(String, Envelope<Telemetry>)> {
     messages
         .iter()
-        .map(|(k, b)| (k.clone(), lpnav_proto::envelope::decode::<Telemetry>(b).expect("decodes")))
+        .map(|(k, b)| {
+            (
+                k.clone(),
+                lpnav_proto::envelope::decode::<Telemetry>(b).expect("decodes"),
+            )
+        })
         .collect()
 }
 
 /// The Python interpreter of the project venv, if installed.
 pub fn python() -> Option<std::path::PathBuf> {
-    let path = std::env::var_os("LPNAV_PYTHON_VENV").map(std::path::PathBuf::from).unwrap_or_else(|| {
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.deps/pyvenv/bin/python")
-    });
+    let path = std::env::var_os("LPNAV_PYTHON_VENV")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.deps/pyvenv/bin/python")
+        });
     path.exists().then_some(path)
 }

@@ -1,0 +1,446 @@
+//! A hostile peer on 127.0.0.1 against a running learner and a running
+//! actor (real Zenoh sessions, the real MuJoCo envs and libtorch): crafted
+//! envelopes (garbage, a future schema version, shapes that overflow, a
+//! huge sequence number, another run id, another learner epoch, a version
+//! from the future, a bad checksum) are each dropped and counted under a
+//! name, nothing panics, and the good messages between them still train.
+//! Bad config files are refused by `lpnav learner` / `lpnav actor` as
+//! processes, naming the field. (The deploy runtime's own refusals are
+//! tested with the deploy crate.)
+use lpnav_actor::{run_actor, ActorConfig};
+use lpnav_bus::{free_loopback_endpoint, Bus, BusConfig, RawPublisher, Subscriber};
+use lpnav_learner::{run_learner, LearnerConfig, RunDir};
+use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig, NamedState, PolicyDims};
+use lpnav_ppo::PpoConfig;
+use lpnav_proto::envelope::{self, Header, WireMessage};
+use lpnav_proto::messages::{TrajectoryChunk, WeightsUpdate};
+use lpnav_proto::{F32Array, MAGIC, SCHEMA_VERSION};
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+const DRIVER: &str = env!("CARGO_BIN_EXE_lpnav-driver");
+
+/// An envelope written field by field, without `encode`'s validation: what
+/// a hostile or broken peer can put on the wire.
+fn raw_envelope<M: WireMessage>(version: u16, header: &Header, body: &M) -> Vec<u8> {
+    let mut out = MAGIC.to_vec();
+    out.extend_from_slice(&version.to_le_bytes());
+    out.push(M::KIND as u8);
+    out.push(0);
+    out.extend(bincode::serde::encode_to_vec(header, bincode::config::standard()).expect("header"));
+    out.extend(bincode::serde::encode_to_vec(body, bincode::config::standard()).expect("body"));
+    out
+}
+
+fn header(run: &str, sender: &str, seq: u64) -> Header {
+    Header::new(run, sender, seq)
+}
+
+fn backbone_cfg() -> BackboneConfig {
+    BackboneConfig {
+        obs_layout: lpnav_model::backbone_layout_fingerprint(
+            &lpnav_sim::obs::backbone_actor().fingerprint(),
+            &lpnav_sim::obs::backbone_critic().fingerprint(),
+        ),
+        ..Default::default()
+    }
+}
+
+fn chunk(epoch: u64, version: u64, d: PolicyDims) -> TrajectoryChunk {
+    let (t, n) = (4u32, 2u32);
+    let (o, c, a) = (d.obs as u32, d.critic_obs as u32, d.action as u32);
+    let fill = |shape: &[u32], v: f32| {
+        let len: usize = shape.iter().map(|&x| x as usize).product();
+        F32Array::new(
+            shape.to_vec(),
+            (0..len).map(|i| v + (i % 5) as f32 * 0.01).collect(),
+        )
+    };
+    TrajectoryChunk {
+        actor_id: "evil".into(),
+        policy_version: version,
+        learner_epoch: epoch,
+        num_envs: n,
+        num_steps: t,
+        critic_shared_prefix: 0,
+        obs: fill(&[t, n, o], 0.1),
+        critic_obs: fill(&[t, n, c], 0.1),
+        actions: fill(&[t, n, a], 0.0),
+        log_probs: fill(&[t, n], -30.0),
+        action_mean: fill(&[t, n, a], 0.0),
+        action_std: fill(&[a], 1.0),
+        values: F32Array::zeros(&[0]),
+        rewards: fill(&[t, n], 0.1),
+        dones: F32Array::zeros(&[t, n]),
+        timeouts: F32Array::zeros(&[t, n]),
+        timeout_critic_obs: F32Array::zeros(&[0, c]),
+        last_critic_obs: fill(&[n, c], 0.1),
+    }
+}
+
+/// The next chunk `accept` takes (others are skipped), within 180 s.
+fn next_chunk(
+    chunks: &Subscriber<TrajectoryChunk>,
+    what: &str,
+    accept: impl Fn(&TrajectoryChunk) -> bool,
+) -> TrajectoryChunk {
+    let deadline = Instant::now() + Duration::from_secs(180);
+    loop {
+        assert!(
+            Instant::now() < deadline,
+            "{what}: no such chunk within 180 s"
+        );
+        if let Some(c) = chunks.recv_timeout(Duration::from_millis(200)).unwrap() {
+            if accept(&c.message) {
+                return c.message;
+            }
+        }
+    }
+}
+
+fn wait_subscribed(p: &RawPublisher) {
+    assert!(
+        p.wait_for_subscribers(Duration::from_secs(60))
+            .expect("matching"),
+        "nobody subscribed to {}",
+        p.key()
+    );
+}
+
+#[test]
+fn a_running_learner_counts_and_survives_crafted_trajectory_envelopes() {
+    let run = "hostile-l";
+    let ep = free_loopback_endpoint().unwrap();
+    let learner_bus =
+        Bus::open(&BusConfig::loopback(run, &[ep.as_str()], &[]).with_sender("learner")).unwrap();
+    let peer =
+        Bus::open(&BusConfig::loopback(run, &[], &[ep.as_str()]).with_sender("evil")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(dir.path()).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = Arc::clone(&stop);
+    let learner = std::thread::spawn(move || {
+        let cfg = LearnerConfig {
+            chunks_per_update: 2,
+            iterations: 2,
+            batch_timeout_s: 600.0,
+            torch_threads: 1,
+            checkpoint_every: 0,
+            plot_every: 0,
+            progress: false,
+            ..Default::default()
+        };
+        let ppo = PpoConfig {
+            steps_per_env: 4,
+            num_epochs: 1,
+            num_mini_batches: 1,
+            ..Default::default()
+        };
+        run_learner(
+            &learner_bus,
+            &run_dir,
+            &cfg,
+            &ppo,
+            &BackboneConfig::default(),
+            &Default::default(),
+            false,
+            &s,
+        )
+    });
+    let key = peer.keys().weights("backbone");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let epoch = loop {
+        if let Some(w) = peer
+            .fetch_latest::<WeightsUpdate>(&key, Duration::from_millis(500))
+            .unwrap()
+        {
+            break w.message.learner_epoch;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the learner never broadcast weights"
+        );
+    };
+    let d = BackboneActorCritic::new(BackboneConfig::default(), tch::Device::Cpu)
+        .unwrap()
+        .dims();
+    let raw = peer.raw_publisher(&peer.keys().traj("evil")).unwrap();
+    wait_subscribed(&raw);
+    let good = |seq: u64| envelope::encode(&header(run, "evil", seq), &chunk(epoch, 0, d)).unwrap();
+    // Garbage, then a future schema version of a good chunk.
+    raw.send(b"not an lpnav envelope at all".to_vec()).unwrap();
+    let mut future_schema = good(0);
+    future_schema[4..6].copy_from_slice(&(SCHEMA_VERSION + 1).to_le_bytes());
+    raw.send(future_schema).unwrap();
+    // Shapes whose critic width wraps a u32 (zero steps: every array matches
+    // its shape): the validation bug that panicked the subscriber.
+    let mut wrap = chunk(
+        epoch,
+        0,
+        PolicyDims {
+            obs: 5,
+            critic_obs: 5,
+            action: 1,
+        },
+    );
+    wrap.num_steps = 0;
+    for a in [&mut wrap.obs, &mut wrap.actions, &mut wrap.action_mean] {
+        a.shape[0] = 0;
+        a.data.clear();
+    }
+    for a in [
+        &mut wrap.log_probs,
+        &mut wrap.rewards,
+        &mut wrap.dones,
+        &mut wrap.timeouts,
+    ] {
+        *a = F32Array::zeros(&[0, 2]);
+    }
+    wrap.critic_shared_prefix = 5;
+    wrap.critic_obs = F32Array::new(vec![0, 2, u32::MAX], vec![]);
+    raw.send(raw_envelope(SCHEMA_VERSION, &header(run, "evil", 0), &wrap))
+        .unwrap();
+    // Another run's chunk on this run's key.
+    raw.send(envelope::encode(&header("smoke", "evil", 0), &chunk(epoch, 0, d)).unwrap())
+        .unwrap();
+    // Decodable but refused on arrival: a future version, a predecessor's
+    // epoch, the wrong widths.
+    raw.send(envelope::encode(&header(run, "evil", 1), &chunk(epoch, 7, d)).unwrap())
+        .unwrap();
+    raw.send(envelope::encode(&header(run, "evil", 2), &chunk(epoch - 1, 0, d)).unwrap())
+        .unwrap();
+    let small = PolicyDims {
+        obs: 3,
+        critic_obs: 4,
+        action: 1,
+    };
+    raw.send(envelope::encode(&header(run, "evil", 3), &chunk(epoch, 0, small)).unwrap())
+        .unwrap();
+    // Four good chunks whose sequence numbers jump to u64::MAX - 1, go
+    // back, then jump again: trained on, the gaps saturate.
+    for seq in [4, u64::MAX - 1, 5, u64::MAX] {
+        raw.send(good(seq)).unwrap();
+    }
+    let deadline = Instant::now() + Duration::from_secs(180);
+    while !learner.is_finished() {
+        if Instant::now() > deadline {
+            stop.store(true, Ordering::Relaxed);
+            let _ = learner.join();
+            panic!("the learner did not train on the good chunks within 180 s");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let s = learner
+        .join()
+        .expect("the learner thread did not panic")
+        .expect("learner run");
+    assert_eq!(s.iterations, 2, "four good chunks, two per batch");
+    let errors = &s.traj_stream.decode_errors;
+    assert_eq!(errors.get("bad_magic"), Some(&1), "{errors:?}");
+    assert_eq!(errors.get("version_mismatch"), Some(&1), "{errors:?}");
+    assert_eq!(errors.get("invalid"), Some(&1), "{errors:?}");
+    assert_eq!(s.traj_stream.foreign_run, 1);
+    assert_eq!(s.traj_stream.missing, u64::MAX, "saturated, not overflowed");
+    assert_eq!(s.traj_stream.restarts, 1);
+    assert_eq!(
+        (
+            s.refused.future_version,
+            s.refused.foreign_epoch,
+            s.refused.misfit
+        ),
+        (1, 1, 1),
+        "{:?}",
+        s.refused
+    );
+    peer.close().unwrap();
+}
+
+#[test]
+fn a_running_actor_follows_a_new_learner_and_counts_hostile_weights() {
+    let run = "hostile-a";
+    let ep = free_loopback_endpoint().unwrap();
+    let fake =
+        Bus::open(&BusConfig::loopback(run, &[ep.as_str()], &[]).with_sender("learner")).unwrap();
+    let actor_bus =
+        Bus::open(&BusConfig::loopback(run, &[], &[ep.as_str()]).with_sender("actor-h")).unwrap();
+    let model_cfg = backbone_cfg();
+    let net = BackboneActorCritic::new(model_cfg.clone(), tch::Device::Cpu).unwrap();
+    let weights = |epoch: u64, version: u64| {
+        net.to_policy_update("backbone", version)
+            .unwrap()
+            .with_epoch(epoch)
+    };
+    let key = fake.keys().weights("backbone");
+    let (epoch_a, epoch_b) = (1_000, 2_000);
+    let old_learner = fake.latest_publisher::<WeightsUpdate>(&key).unwrap();
+    old_learner.send(&weights(epoch_a, 3)).unwrap();
+    let chunks = fake
+        .subscribe::<TrajectoryChunk>(&fake.keys().traj_all())
+        .unwrap();
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = Arc::clone(&stop);
+    let cfg = ActorConfig {
+        num_envs: 2,
+        steps_per_chunk: 4,
+        telemetry_every: 0,
+        weights_timeout_s: 120.0,
+        // A stall would outlast the test: any wait here is a failure.
+        weights_wait_s: 3_600.0,
+        wait_for_weights: true,
+        ..Default::default()
+    };
+    let actor = std::thread::spawn(move || {
+        let r = run_actor(
+            &actor_bus,
+            "actor-h",
+            &Default::default(),
+            &cfg,
+            &model_cfg,
+            &s,
+        );
+        let _ = actor_bus.close();
+        r
+    });
+    next_chunk(
+        &chunks,
+        "first chunk with the old learner's v3",
+        |c: &TrajectoryChunk| (c.learner_epoch, c.policy_version) == (epoch_a, 3),
+    );
+
+    let raw = fake.raw_publisher(&key).unwrap();
+    wait_subscribed(&raw);
+    raw.send(b"garbage".to_vec()).unwrap();
+    let mut future_schema =
+        envelope::encode(&header(run, "evil", 0), &weights(epoch_a, 4)).unwrap();
+    future_schema[4..6].copy_from_slice(&(SCHEMA_VERSION + 1).to_le_bytes());
+    raw.send(future_schema).unwrap();
+    let mut bad_sum = weights(epoch_a, 4);
+    bad_sum.checksum ^= 1;
+    raw.send(raw_envelope(
+        SCHEMA_VERSION,
+        &header(run, "evil", 1),
+        &bad_sum,
+    ))
+    .unwrap();
+    // Another run's weights, newer by version: must not be adopted.
+    raw.send(envelope::encode(&header("smoke", "evil", 2), &weights(epoch_a, 50)).unwrap())
+        .unwrap();
+    // Valid weights of an older epoch (a replaced learner) with sequence
+    // numbers jumping to u64::MAX and back.
+    for seq in [3, u64::MAX - 1, 4, u64::MAX] {
+        raw.send(envelope::encode(&header(run, "evil", seq), &weights(epoch_a - 1, 60)).unwrap())
+            .unwrap();
+    }
+    old_learner.send(&weights(epoch_a, 4)).unwrap();
+    next_chunk(
+        &chunks,
+        "a chunk with v4 after the hostile weights",
+        |c: &TrajectoryChunk| (c.learner_epoch, c.policy_version) == (epoch_a, 4),
+    );
+
+    // The learner restarts from an older checkpoint: a new epoch at v0.
+    drop(old_learner);
+    let new_learner = fake.latest_publisher::<WeightsUpdate>(&key).unwrap();
+    new_learner.send(&weights(epoch_b, 0)).unwrap();
+    next_chunk(
+        &chunks,
+        "a chunk with the new learner's v0",
+        |c: &TrajectoryChunk| (c.learner_epoch, c.policy_version) == (epoch_b, 0),
+    );
+    // The old learner, still broadcasting: refused.
+    raw.send(envelope::encode(&header(run, "learner-old", 0), &weights(epoch_a, 9)).unwrap())
+        .unwrap();
+    new_learner.send(&weights(epoch_b, 1)).unwrap();
+    next_chunk(
+        &chunks,
+        "a chunk with the new learner's v1",
+        |c: &TrajectoryChunk| (c.learner_epoch, c.policy_version) == (epoch_b, 1),
+    );
+
+    stop.store(true, Ordering::Relaxed);
+    let s = actor
+        .join()
+        .expect("the actor thread did not panic")
+        .expect("actor run");
+    assert_eq!((s.learner_epoch, s.weights_version), (epoch_b, 1));
+    assert_eq!(s.learner_restarts, 1);
+    assert!(
+        s.stale_weights >= 5,
+        "4 of an older epoch + the old learner's v9: {}",
+        s.stale_weights
+    );
+    let w = &s.weights_stream;
+    assert_eq!(w.decode_errors.get("bad_magic"), Some(&1), "{w:?}");
+    assert_eq!(w.decode_errors.get("version_mismatch"), Some(&1), "{w:?}");
+    assert_eq!(
+        w.decode_errors.get("invalid"),
+        Some(&1),
+        "bad checksum: {w:?}"
+    );
+    assert_eq!(w.foreign_run, 1);
+    assert_eq!(w.missing, u64::MAX);
+    assert!(w.restarts >= 1);
+    fake.close().unwrap();
+}
+
+/// Bad settings in a config file: the processes exit with an error naming
+/// the section and field (a NaN timeout used to panic in `Duration`).
+#[test]
+fn learner_and_actor_processes_refuse_bad_config_fields_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    for (command, body, field) in [
+        (
+            "learner",
+            "[learner]\nbatch_timeout_s = nan\n",
+            "[learner] batch_timeout_s",
+        ),
+        (
+            "learner",
+            "[learner]\nbatch_timeout_s = -1.0\n",
+            "[learner] batch_timeout_s",
+        ),
+        ("actor", "[actor]\nnum_envs = 0\n", "[actor] num_envs"),
+        (
+            "actor",
+            "[actor]\nsteps_per_chunk = 0\n",
+            "[actor] steps_per_chunk",
+        ),
+        (
+            "actor",
+            "[actor]\nweights_wait_s = inf\n",
+            "[actor] weights_wait_s",
+        ),
+    ] {
+        let path = dir.path().join("bad.toml");
+        std::fs::write(
+            &path,
+            format!(
+                "[run]\nname = \"bad-cfg\"\nruns_dir = \"{}\"\n\n{body}",
+                dir.path().display()
+            ),
+        )
+        .unwrap();
+        let ep = free_loopback_endpoint().unwrap();
+        let flag = if command == "learner" {
+            "--listen"
+        } else {
+            "--connect"
+        };
+        let out = Command::new(DRIVER)
+            .args([command, "--config"])
+            .arg(&path)
+            .args([flag, ep.as_str()])
+            .output()
+            .expect("run driver");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{command} with {body:?} ran");
+        assert!(stderr.contains(field), "{command} with {body:?}: {stderr}");
+        assert!(
+            !stderr.contains("panicked"),
+            "{command} with {body:?} panicked: {stderr}"
+        );
+    }
+}

@@ -10,11 +10,15 @@ use tch::{Device, Kind, Tensor};
 
 const ROWS: usize = 200;
 
-fn python() -> Option<PathBuf> {
+/// The project venv's python (onnxruntime is pinned there by
+/// `LPNAV_PYTHON=1 scripts/setup.sh`, which `scripts/test.sh` runs); its
+/// absence fails the test instead of passing it unchecked.
+fn python() -> PathBuf {
     let path = std::env::var_os("LPNAV_PYTHON_VENV")
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.deps/pyvenv/bin/python"));
-    path.exists().then_some(path)
+    assert!(path.exists(), "the project venv's python is missing at {}: run `LPNAV_PYTHON=1 scripts/setup.sh`", path.display());
+    path
 }
 
 fn write_f32(path: &Path, values: &[f32]) {
@@ -80,10 +84,7 @@ fn onnxruntime_gives_tchs_actions_and_deploy_yaml_has_the_sims_tables() {
     write_f32(&out.join("obs.f32"), &obs);
     write_f32(&out.join("tch_actions.f32"), &actions);
 
-    let Some(python) = python() else {
-        println!("NOTICE: project venv python not found (set LPNAV_PYTHON_VENV): skipped the onnxruntime check");
-        return;
-    };
+    let python = python();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/check_onnx.py");
     let run = std::process::Command::new(&python)
         .arg(&script)

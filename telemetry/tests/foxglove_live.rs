@@ -14,16 +14,13 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 const RATE_HZ: f64 = 50.0;
 
 #[test]
 fn a_foxglove_websocket_client_decodes_pose_and_rays_at_the_published_rate() {
-    let Some(python) = common::python() else {
-        println!("NOTICE: project venv python not found (set LPNAV_PYTHON_VENV): skipped the Foxglove client test");
-        return;
-    };
+    let python = common::python();
     let (hub, endpoint) = common::hub("robot-sim");
     let mut server = Command::new(env!("CARGO_BIN_EXE_lpnav-telemetry"))
         .args(["--connect", &endpoint, "--no-listen", "watch", "--foxglove", "--port", "0", "--key", "lpnav/fxrobot/telemetry/**"])
@@ -44,16 +41,7 @@ fn a_foxglove_websocket_client_decodes_pose_and_rays_at_the_published_rate() {
     let key = publishers[0].0.clone();
     common::await_subscribers(&publishers);
     let stop = Arc::new(AtomicBool::new(false));
-    let publishing = {
-        let stop = Arc::clone(&stop);
-        std::thread::spawn(move || {
-            let mut sent = 0u64;
-            while !stop.load(Ordering::Relaxed) {
-                sent += common::publish_from(&publishers, sent, RATE_HZ, Duration::from_millis(200)).len() as u64;
-            }
-            sent
-        })
-    };
+    let publishing = common::publish_until(publishers, RATE_HZ, Arc::clone(&stop));
 
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/foxglove_ws_client.py");
     let started = Instant::now();

@@ -1,7 +1,7 @@
 //! `examples/python/telemetry_client.py` against a Rust publisher on
 //! 127.0.0.1, with the project venv's interpreter (`LPNAV_PYTHON_VENV`,
-//! default `<repo>/.deps/pyvenv/bin/python`). Skips with a notice when that
-//! interpreter is absent.
+//! default `<repo>/.deps/pyvenv/bin/python`). Fails, naming the set-up
+//! command, when that interpreter is absent.
 mod common;
 
 use std::io::{BufRead, BufReader};
@@ -12,25 +12,11 @@ use std::time::{Duration, Instant};
 
 #[test]
 fn python_client_decodes_live_telemetry() {
-    let Some(python) = common::python() else {
-        println!("NOTICE: project venv python not found (set LPNAV_PYTHON_VENV): skipped the Python client test");
-        return;
-    };
+    let python = common::python();
     let (hub, endpoint) = common::hub("robot-sim");
     let publishers = common::demo_publishers(&hub, "pyrobot", 1);
     let stop = Arc::new(AtomicBool::new(false));
-    let publishing = {
-        let stop = Arc::clone(&stop);
-        std::thread::spawn(move || {
-            // Chunks keep one step counter: the demo step must keep equalling
-            // the envelope seq however slowly the Python client starts.
-            let mut sent = 0u64;
-            while !stop.load(Ordering::Relaxed) {
-                sent += common::publish_from(&publishers, sent, 50.0, Duration::from_millis(200)).len() as u64;
-            }
-            sent
-        })
-    };
+    let publishing = common::publish_until(publishers, 50.0, Arc::clone(&stop));
 
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/python/telemetry_client.py");
     let mut child = Command::new(&python)

@@ -74,26 +74,22 @@ fn record_read_back_and_replay_equal_the_original() {
         assert!((rate - RATE_HZ).abs() / RATE_HZ < 0.05, "{key}: recorded {rate:.2} Hz, published {RATE_HZ} Hz");
     }
 
-    // The same file through Python's mcap reader, when the venv is installed.
-    match common::python() {
-        Some(python) => {
-            let script = "import sys, json\nfrom mcap.reader import make_reader\n\
-                          counts = {}\n\
-                          with open(sys.argv[1], 'rb') as f:\n    r = make_reader(f)\n    \
-                          for schema, channel, message in r.iter_messages():\n        \
-                          counts[channel.topic] = counts.get(channel.topic, 0) + 1\n    \
-                          s = r.get_summary()\n    \
-                          print(json.dumps({'counts': counts, 'chunks': len(s.chunk_indexes), 'schemas': sorted(x.name for x in s.schemas.values())}))\n";
-            let out = std::process::Command::new(&python).arg("-c").arg(script).arg(&path).output().expect("run python");
-            assert!(out.status.success(), "python mcap failed: {}", String::from_utf8_lossy(&out.stderr));
-            let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("python json");
-            let counts: BTreeMap<String, u64> = serde_json::from_value(v["counts"].clone()).expect("counts");
-            assert_eq!(counts, contents.per_topic, "Python mcap sees what the Rust reader sees");
-            assert!(v["chunks"].as_u64().is_some_and(|c| c >= 6));
-            println!("python mcap: {} topics, {} chunks, schemas {}", counts.len(), v["chunks"], v["schemas"]);
-        }
-        None => println!("NOTICE: project venv python not found (set LPNAV_PYTHON_VENV): skipped the Python mcap check"),
-    }
+    // The same file through Python's mcap reader.
+    let python = common::python();
+    let script = "import sys, json\nfrom mcap.reader import make_reader\n\
+                  counts = {}\n\
+                  with open(sys.argv[1], 'rb') as f:\n    r = make_reader(f)\n    \
+                  for schema, channel, message in r.iter_messages():\n        \
+                  counts[channel.topic] = counts.get(channel.topic, 0) + 1\n    \
+                  s = r.get_summary()\n    \
+                  print(json.dumps({'counts': counts, 'chunks': len(s.chunk_indexes), 'schemas': sorted(x.name for x in s.schemas.values())}))\n";
+    let out = std::process::Command::new(&python).arg("-c").arg(script).arg(&path).output().expect("run python");
+    assert!(out.status.success(), "python mcap failed: {}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("python json");
+    let counts: BTreeMap<String, u64> = serde_json::from_value(v["counts"].clone()).expect("counts");
+    assert_eq!(counts, contents.per_topic, "Python mcap sees what the Rust reader sees");
+    assert!(v["chunks"].as_u64().is_some_and(|c| c >= 6));
+    println!("python mcap: {} topics, {} chunks, schemas {}", counts.len(), v["chunks"], v["schemas"]);
 
     // Replay into a fresh subscriber at the recorded pace.
     let watcher = recorder_bus.raw_subscriber("lpnav/robot/telemetry/**").expect("subscribe");

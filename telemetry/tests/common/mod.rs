@@ -127,12 +127,36 @@ pub fn decode_all(messages: &[(String, Vec<u8>)]) -> Vec<(String, Envelope<Telem
         .collect()
 }
 
-/// The Python interpreter of the project venv, if installed.
-pub fn python() -> Option<std::path::PathBuf> {
+/// The Python interpreter of the project venv (`LPNAV_PYTHON=1
+/// scripts/setup.sh`, which `scripts/test.sh` runs). A missing venv fails
+/// the test that needs it, naming what to run: it never passes silently.
+pub fn python() -> std::path::PathBuf {
     let path = std::env::var_os("LPNAV_PYTHON_VENV")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.deps/pyvenv/bin/python")
         });
-    path.exists().then_some(path)
+    assert!(
+        path.exists(),
+        "the project venv's python is missing at {}: run `LPNAV_PYTHON=1 scripts/setup.sh` (or set LPNAV_PYTHON_VENV)",
+        path.display()
+    );
+    path
+}
+
+/// Publishes demo telemetry at `rate_hz` on one step counter until `stop`
+/// is set (the demo step then equals the envelope seq however slowly a
+/// client starts); the thread returns how many steps it sent.
+pub fn publish_until(
+    publishers: Vec<(String, Publisher<Telemetry>)>,
+    rate_hz: f64,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        let mut sent = 0u64;
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            sent += publish_from(&publishers, sent, rate_hz, Duration::from_millis(200)).len() as u64;
+        }
+        sent
+    })
 }

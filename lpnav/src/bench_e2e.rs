@@ -200,7 +200,6 @@ pub fn measure_costs(config: &Path, steps: usize) -> Result<CostRow> {
         ppo.update(&batch);
     }
     let learner_s = t.elapsed().as_secs_f64() / updates as f64;
-    let _ = ppo.model().dims();
     Ok(CostRow {
         env_ms: env_s * 1e3 / stepped,
         inference_ms: inference_s * 1e3 / stepped,

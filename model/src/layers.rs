@@ -194,7 +194,10 @@ impl RayEncoder {
         let batch = rays.size()[0];
         let mut x = rays.reshape([batch * self.grid.groups as i64, 1, self.grid.rows as i64, self.grid.cols as i64]);
         if self.proximity_input {
-            x = x.neg() + 1.0;
+            // 1 - rho in one fresh buffer (neg allocates, the add is in place).
+            let mut proximity = x.neg();
+            let _ = proximity.g_add_scalar_(1.0);
+            x = proximity;
         }
         for conv in &self.convs {
             x = elu_in_place(conv.forward(&x));

@@ -67,9 +67,14 @@ pub fn gaussian_entropy(log_std: &Tensor, batch: i64) -> Tensor {
 /// KL(old || new) between diagonal Gaussians, summed over actions: `[B]`.
 /// rsl_rl's adaptive learning rate watches this quantity.
 pub fn gaussian_kl(old_mean: &Tensor, old_std: &Tensor, new_mean: &Tensor, new_std: &Tensor) -> Tensor {
+    gaussian_kl_per_dim(old_mean, old_std, new_mean, new_std).sum_dim_intlist(-1, false, Kind::Float)
+}
+
+/// [`gaussian_kl`] before the sum over action dimensions: `[B, A]`.
+pub fn gaussian_kl_per_dim(old_mean: &Tensor, old_std: &Tensor, new_mean: &Tensor, new_std: &Tensor) -> Tensor {
     let log_ratio = (new_std / old_std).log();
     let spread = (old_std.square() + (old_mean - new_mean).square()) / (new_std.square() * 2.0);
-    (log_ratio + spread - 0.5).sum_dim_intlist(-1, false, Kind::Float)
+    log_ratio + spread - 0.5
 }
 
 /// A Gaussian policy with a critic, trained by PPO.

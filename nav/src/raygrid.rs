@@ -465,12 +465,13 @@ impl RayGeometry {
     /// base at height `base_z` with orientation `base_rot`, m (infinity if
     /// it never does within `range_m`).
     pub fn floor_ranges(&self, base_z: f32, base_rot: &Mat3, range_m: f32) -> RayFrame {
-        let (origins, dirs) = self.world_rays([0.0, 0.0, base_z], base_rot);
+        // Only heights matter for the ground plane; no world-ray vectors are kept.
         let mut out = [f32::INFINITY; RAY_GROUPS * RAY_ZONES];
-        for (g, origin) in origins.iter().enumerate() {
+        for (g, origin_base) in self.origins_base.iter().enumerate() {
+            let origin = add([0.0, 0.0, base_z], mat_vec(base_rot, *origin_base));
             for z in 0..RAY_ZONES {
                 let i = g * RAY_ZONES + z;
-                out[i] = ground_range(*origin, dirs[i], range_m);
+                out[i] = ground_range(origin, mat_vec(base_rot, self.dirs_base[i]), range_m);
             }
         }
         out
@@ -678,6 +679,21 @@ pub fn rot_y(a: f32) -> Mat3 {
     [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
 }
 
+/// A row-major `[f64; 9]` rotation (MuJoCo's `xmat`) as a [`Mat3`].
+pub fn mat3_from_row_major(r: &[f64; 9]) -> Mat3 {
+    [0, 1, 2].map(|row| [0, 1, 2].map(|col| r[3 * row + col] as f32))
+}
+
+/// The rotation of a unit quaternion (w, x, y, z), body -> world.
+pub fn mat3_from_quat_wxyz(q: [f64; 4]) -> Mat3 {
+    let [w, x, y, z] = q.map(|v| v as f32);
+    [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+}
+
 pub fn mat_vec(m: &Mat3, v: Vec3) -> Vec3 {
     [0, 1, 2].map(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
 }
@@ -777,6 +793,18 @@ mod tests {
         // Left sensor, column 0 (its left) points backwards: image left of a
         // sensor looking left is the robot's rear.
         assert!(geo.dirs_base[LEFT * 64][0] < 0.0);
+    }
+
+    #[test]
+    fn quaternion_and_row_major_rotations_agree() {
+        // 90 deg about z: body x points along world y.
+        let h = std::f64::consts::FRAC_PI_4;
+        let q = mat3_from_quat_wxyz([h.cos(), 0.0, 0.0, h.sin()]);
+        let r = mat3_from_row_major(&[0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        for (a, b) in q.iter().flatten().zip(r.iter().flatten()) {
+            assert!(close(*a, *b, 1e-6), "{q:?} vs {r:?}");
+        }
+        assert_eq!(mat_vec(&r, [1.0, 0.0, 0.0]), [0.0, 1.0, 0.0]);
     }
 
     #[test]

@@ -550,14 +550,9 @@ pub struct UpdateStats {
 /// the part of it due to the means alone.
 fn kl_per_dimension(old_mean: &Tensor, old_std: &Tensor, new_mean: &Tensor, new_std: &Tensor) -> (Vec<f64>, Vec<f64>) {
     tch::no_grad(|| {
-        let var_new = new_std.square() * 2.0;
-        let mean_part = (old_mean - new_mean).square() / &var_new;
-        let total = (new_std / old_std).log() + old_std.square() / &var_new - 0.5 + &mean_part;
-        let avg = |t: &Tensor| -> Vec<f64> {
-            let v = t.mean_dim(0, false, Kind::Double);
-            let n = v.size()[0] as usize;
-            (0..n).map(|i| v.double_value(&[i as i64])).collect()
-        };
+        let total = lpnav_model::policy::gaussian_kl_per_dim(old_mean, old_std, new_mean, new_std);
+        let mean_part = (old_mean - new_mean).square() / (new_std.square() * 2.0);
+        let avg = |t: &Tensor| Vec::<f64>::try_from(t.mean_dim(0, false, Kind::Double)).unwrap_or_default();
         (avg(&total), avg(&mean_part))
     })
 }

@@ -182,11 +182,6 @@ pub struct G1Env {
     finished: Option<FinishedEpisode>,
 }
 
-/// A row-major f64 rotation as the nav crate's f32 matrix.
-fn mat3(r: &[f64; 9]) -> lpnav_nav::raygrid::Mat3 {
-    [[r[0] as f32, r[1] as f32, r[2] as f32], [r[3] as f32, r[4] as f32, r[5] as f32], [r[6] as f32, r[7] as f32, r[8] as f32]]
-}
-
 fn f32s(v: [f64; 3]) -> [f32; 3] {
     v.map(|x| x as f32)
 }
@@ -277,7 +272,7 @@ impl G1Env {
         self.start_episode(layout.clone(), route_length)?;
         let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
         let (boxes, geoms) = (&self.layout.obstacles, &self.pool.geoms);
-        let (base_z, rot) = (state.base_pos[2] as f32, mat3(&state.base_rot));
+        let (base_z, rot) = (state.base_pos[2] as f32, lpnav_nav::raygrid::mat3_from_row_major(&state.base_rot));
         self.sensor.observe_posed(0.0, &mut self.rng, base_z, &rot, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
         self.update_command(None);
         Ok(())
@@ -504,7 +499,7 @@ impl G1Env {
             None => {
                 let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
                 let (boxes, geoms) = (&self.layout.obstacles, &self.pool.geoms);
-                let (base_z, rot) = (state.base_pos[2] as f32, mat3(&state.base_rot));
+                let (base_z, rot) = (state.base_pos[2] as f32, lpnav_nav::raygrid::mat3_from_row_major(&state.base_rot));
                 self.sensor.observe_posed(dt, &mut self.rng, base_z, &rot, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
                 self.update_command(None);
             }

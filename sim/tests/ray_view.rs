@@ -5,7 +5,7 @@
 //! stays an obstacle, and no zone of the configured mounts sees the robot's
 //! own body.
 use lpnav_mujoco::{Data, Model, NGROUP};
-use lpnav_nav::raygrid::{obstacle_frame, Mat3, RayFrame, RayGeometry};
+use lpnav_nav::raygrid::{mat3_from_row_major as mat3, obstacle_frame, RayFrame, RayGeometry};
 use lpnav_nav::safety::SafetyFilter;
 use lpnav_proto::layout::BoxObstacle;
 use lpnav_proto::messages::Command;
@@ -15,10 +15,6 @@ use lpnav_sim::scene;
 use lpnav_sim::tof::TofCaster;
 
 const PITCHES_DEG: [f64; 2] = [0.0, 10.0];
-
-fn mat3(r: &[f64; 9]) -> Mat3 {
-    [[r[0] as f32, r[1] as f32, r[2] as f32], [r[3] as f32, r[4] as f32, r[5] as f32], [r[6] as f32, r[7] as f32, r[8] as f32]]
-}
 
 /// The training model with the G1 at its nominal pose, pitched forward by
 /// `pitch_deg` about the pelvis (positive = nose down).

@@ -8,18 +8,7 @@ use lpnav_proto::envelope::{self, decode_any, AnyMessage};
 use lpnav_proto::{Header, MessageKind, MAGIC, SCHEMA_VERSION};
 
 fn reencode(env: &lpnav_proto::Envelope<AnyMessage>) -> Vec<u8> {
-    let h = &env.header;
-    let out = match &env.message {
-        AnyMessage::Trajectory(m) => envelope::encode(h, m),
-        AnyMessage::Demo(m) => envelope::encode(h, m),
-        AnyMessage::Weights(m) => envelope::encode(h, m),
-        AnyMessage::EpisodeStats(m) => envelope::encode(h, m),
-        AnyMessage::Telemetry(m) => envelope::encode(h, m.as_ref()),
-        AnyMessage::ActorHello(m) => envelope::encode(h, m),
-        AnyMessage::NavGoal(m) => envelope::encode(h, m),
-        AnyMessage::Curriculum(m) => envelope::encode(h, m),
-    };
-    out.expect("a decoded message is valid, so it must encode")
+    envelope::encode_any(&env.header, &env.message).expect("a decoded message is valid, so it must encode")
 }
 
 fuzz_target!(|data: &[u8]| {

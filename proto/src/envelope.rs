@@ -210,6 +210,21 @@ pub enum AnyMessage {
     Curriculum(crate::messages::CurriculumUpdate),
 }
 
+/// Encodes a message of any kind under `header`: the inverse of
+/// [`decode_any`] (for tools that re-publish what they decoded).
+pub fn encode_any(header: &Header, message: &AnyMessage) -> Result<Vec<u8>, EncodeError> {
+    match message {
+        AnyMessage::Trajectory(m) => encode(header, m),
+        AnyMessage::Demo(m) => encode(header, m),
+        AnyMessage::Weights(m) => encode(header, m),
+        AnyMessage::EpisodeStats(m) => encode(header, m),
+        AnyMessage::Telemetry(m) => encode(header, m.as_ref()),
+        AnyMessage::ActorHello(m) => encode(header, m),
+        AnyMessage::NavGoal(m) => encode(header, m),
+        AnyMessage::Curriculum(m) => encode(header, m),
+    }
+}
+
 /// Decodes whatever kind the prefix names.
 pub fn decode_any(bytes: &[u8]) -> Result<Envelope<AnyMessage>, DecodeError> {
     use crate::messages::*;

@@ -422,3 +422,14 @@ fn fuzz_regression_critic_rows_sized_by_the_data_present() {
     // Two rows of obs, but the claimed tail width fits none of the 6 values.
     assert_eq!(chunk.critic_rows().len(), 0);
 }
+
+#[test]
+fn encode_any_is_the_inverse_of_decode_any() {
+    let goal = NavGoal { goal_body: [1.5, -2.0], speed: 0.7, stamp_ns: 42 };
+    let bytes = encode(&header(), &goal).unwrap();
+    let any = decode_any(&bytes).unwrap();
+    assert_eq!(envelope::encode_any(&any.header, &any.message).unwrap(), bytes);
+    // An invalid message is refused by name, as `encode` refuses it.
+    let bad = AnyMessage::NavGoal(NavGoal { speed: f32::NAN, ..goal });
+    assert!(envelope::encode_any(&header(), &bad).is_err());
+}

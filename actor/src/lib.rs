@@ -18,8 +18,10 @@
 use lpnav_bus::{Bus, BusError};
 use lpnav_model::{to_f32_vec as to_vec, ActorCritic, BackboneActorCritic, BackboneConfig, NamedState, WeightsPart};
 use lpnav_nav::command::VelocityCurriculumState;
-use lpnav_proto::messages::{ActorHello, CurriculumUpdate, EpisodeStats, EpisodeSummary, Telemetry, TrajectoryChunk, WeightsUpdate};
 use lpnav_ppo::{ChunkRecorder, StepOutcome};
+use lpnav_proto::messages::{
+    ActorHello, CurriculumUpdate, EpisodeStats, EpisodeSummary, Telemetry, TrajectoryChunk, WeightsUpdate,
+};
 use lpnav_sim::env::{EnvConfig, VecEnv};
 use lpnav_sim::scene;
 use serde::{Deserialize, Serialize};
@@ -63,14 +65,19 @@ pub struct ActorConfig {
     pub policy_lag: u64,
 }
 
-/// The weights version chunk `j` must wait for in on-policy mode, given the
-/// versions the previous chunks ran with (oldest first): one past the
-/// version of the chunk `lag + 1` back, so at most `lag` chunks are in
-/// flight beyond the learner. `None`: no wait (too few chunks yet).
-pub fn required_weights_version(recent_chunk_versions: &[u64], lag: u64) -> Option<u64> {
-    let back = usize::try_from(lag).ok()?.checked_add(1)?;
-    let index = recent_chunk_versions.len().checked_sub(back)?;
-    Some(recent_chunk_versions[index].saturating_add(1))
+/// The weights version the next chunk must wait for in on-policy mode.
+///
+/// The learner trains one chunk of each actor per version, so after
+/// `published` chunks since the actor's count began at `base` (its first
+/// weights, a new learner, or a wait that timed out), `published - lag`
+/// of them must be reflected in the weights before the next chunk starts:
+/// at most `lag` chunks in flight beyond the learner. `None`: no wait (no
+/// more than `lag` chunks yet). (Asking only for one version past the chunk
+/// `lag + 1` back lets two chunks share a version when the learner is the
+/// slower side; the actor then drifts ahead until its chunks exceed the
+/// learner's `max_policy_lag` and are dropped.)
+pub fn required_weights_version(base: u64, published: u64, lag: u64) -> Option<u64> {
+    published.checked_sub(lag).filter(|&ahead| ahead > 0).map(|ahead| base.saturating_add(ahead))
 }
 
 impl Default for ActorConfig {
@@ -97,7 +104,11 @@ impl ActorConfig {
     /// Refuses settings the actor cannot run with, naming the field.
     pub fn validate(&self) -> Result<(), ActorError> {
         let bad = |field: &'static str, reason: String| Err(ActorError::Config { field, reason });
-        for (field, n) in [("num_envs", self.num_envs), ("torch_threads", self.torch_threads), ("steps_per_chunk", self.steps_per_chunk)] {
+        for (field, n) in [
+            ("num_envs", self.num_envs),
+            ("torch_threads", self.torch_threads),
+            ("steps_per_chunk", self.steps_per_chunk),
+        ] {
             if n == 0 {
                 return bad(field, "0: must be at least 1".into());
             }
@@ -110,7 +121,10 @@ impl ActorConfig {
         }
         for (field, s) in [("weights_timeout_s", self.weights_timeout_s), ("weights_wait_s", self.weights_wait_s)] {
             if !(s.is_finite() && s > 0.0 && s <= MAX_TIMEOUT_S) {
-                return bad(field, format!("{s} s: must be a positive, finite number of seconds, at most {MAX_TIMEOUT_S}"));
+                return bad(
+                    field,
+                    format!("{s} s: must be a positive, finite number of seconds, at most {MAX_TIMEOUT_S}"),
+                );
             }
         }
         if let Err(e) = lpnav_proto::keys::segment("policy", &self.policy) {
@@ -191,7 +205,6 @@ fn tensor(data: &[f32], rows: usize, cols: usize) -> Tensor {
     Tensor::from_slice(data).reshape([rows as i64, cols as i64])
 }
 
-
 /// Runs the actor loop until `stop` is set. Returns what it did.
 pub fn run_actor(
     bus: &Bus,
@@ -254,18 +267,22 @@ pub fn run_actor(
     }
 
     let dims = lpnav_model::PolicyDims { obs: od, critic_obs: cd, action: 29 };
-    let (mut rewards, mut dones, mut timeouts, mut timeout_critic) = (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![]);
+    let (mut rewards, mut dones, mut timeouts, mut timeout_critic) =
+        (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![]);
     let mut finished: Vec<EpisodeSummary> = vec![];
     let mut step: u64 = 0;
-    // Versions the last `policy_lag + 1` chunks ran with, oldest first.
-    let mut recent_chunk_versions: Vec<u64> = Vec::new();
+    // Chunks published since the weights were at `count_base` (see
+    // `required_weights_version`).
+    let (mut count_base, mut published_since_base) = (summary.weights_version, 0u64);
     while !stop.load(Ordering::Relaxed) {
         // Newest weights first: drain the queue, keep the last valid one.
         // In on-policy mode, block for the version trained on the chunk
         // `policy_lag + 1` back.
-        let required = required_weights_version(&recent_chunk_versions, cfg.policy_lag).filter(|_| cfg.wait_for_weights);
+        let required =
+            required_weights_version(count_base, published_since_base, cfg.policy_lag).filter(|_| cfg.wait_for_weights);
         let wait_until = required.map(|_| Instant::now() + Duration::from_secs_f32(cfg.weights_wait_s));
         let behind = |have: u64| required.is_some_and(|r| have < r);
+        let mut followed_new_learner = false;
         loop {
             let next = match wait_until {
                 Some(deadline) if behind(summary.weights_version) => {
@@ -287,7 +304,9 @@ pub fn run_actor(
             // new learner (its versions may be lower), an older one a
             // replaced learner still broadcasting.
             let new_learner = w.message.learner_epoch > summary.learner_epoch;
-            if w.message.learner_epoch < summary.learner_epoch || (!new_learner && w.message.version <= summary.weights_version) {
+            if w.message.learner_epoch < summary.learner_epoch
+                || (!new_learner && w.message.version <= summary.weights_version)
+            {
                 summary.stale_weights += 1;
                 continue;
             }
@@ -299,10 +318,14 @@ pub fn run_actor(
                     if new_learner {
                         summary.learner_epoch = w.message.learner_epoch;
                         summary.learner_restarts += 1;
-                        eprintln!("actor {actor_id}: a new learner (epoch {}) at v{v}: following it", summary.learner_epoch);
+                        eprintln!(
+                            "actor {actor_id}: a new learner (epoch {}) at v{v}: following it",
+                            summary.learner_epoch
+                        );
                         // Its versions start over: waiting for one past the
                         // old learner's would wait out the timeout per chunk.
-                        recent_chunk_versions.clear();
+                        (count_base, published_since_base) = (v, 0);
+                        followed_new_learner = true;
                         break;
                     }
                 }
@@ -318,14 +341,15 @@ pub fn run_actor(
         while let Some(c) = curriculum_sub.try_recv()? {
             adopt_curriculum(&mut envs, &c.message, &mut summary, actor_id);
         }
-        let version = summary.weights_version;
-        recent_chunk_versions.push(version);
-        let keep = cfg.policy_lag.saturating_add(1).min(64) as usize;
-        if recent_chunk_versions.len() > keep {
-            recent_chunk_versions.drain(..recent_chunk_versions.len() - keep);
+        if !followed_new_learner && behind(summary.weights_version) {
+            // The wait timed out (the learner dropped a chunk, or is slow):
+            // count afresh from here, with `lag` chunks taken as in flight.
+            (count_base, published_since_base) = (summary.weights_version, cfg.policy_lag);
         }
+        let version = summary.weights_version;
         // The critic row starts with the actor observation: send it once.
-        let mut recorder = ChunkRecorder::new(actor_id, version, n, cfg.steps_per_chunk, dims).with_critic_shared_prefix(od.min(cd))?
+        let mut recorder = ChunkRecorder::new(actor_id, version, n, cfg.steps_per_chunk, dims)
+            .with_critic_shared_prefix(od.min(cd))?
             .with_learner_epoch(summary.learner_epoch);
         for _ in 0..cfg.steps_per_chunk {
             let t0 = Instant::now();
@@ -345,7 +369,12 @@ pub fn run_actor(
                     timeout_critic.extend_from_slice(&envs.envs[i].terminal_critic_obs);
                 }
             }
-            let outcome = StepOutcome { rewards: &rewards, dones: &dones, timeouts: &timeouts, timeout_critic_obs: &timeout_critic };
+            let outcome = StepOutcome {
+                rewards: &rewards,
+                dones: &dones,
+                timeouts: &timeouts,
+                timeout_critic_obs: &timeout_critic,
+            };
             recorder.record(&obs, &critic, &act, &outcome)?;
             for (_, f) in envs.finished.drain(..) {
                 finished.push(f.summary);
@@ -358,6 +387,7 @@ pub fn run_actor(
         }
         let chunk = recorder.finish(&to_vec(&policy.action_std())?, &envs.critic_obs)?;
         traj.send(&chunk)?;
+        published_since_base += 1;
         summary.chunks += 1;
         summary.env_steps += (n * cfg.steps_per_chunk) as u64;
         summary.episodes += finished.len() as u64;
@@ -392,15 +422,17 @@ mod tests {
 
     #[test]
     fn on_policy_waits_for_the_weights_of_the_last_chunk_and_lag_one_for_the_one_before() {
-        // Lag 0: nothing to wait for before the first chunk, then the version after the last chunk's.
-        assert_eq!(required_weights_version(&[], 0), None);
-        assert_eq!(required_weights_version(&[3], 0), Some(4));
+        // Lag 0: nothing to wait for before the first chunk, then one version per chunk.
+        assert_eq!(required_weights_version(3, 0, 0), None);
+        assert_eq!(required_weights_version(3, 1, 0), Some(4));
+        assert_eq!(required_weights_version(3, 2, 0), Some(5));
         // Lag 1: the second chunk starts at once with the same weights (overlap),
-        // the third waits for the weights trained on the first.
-        assert_eq!(required_weights_version(&[3], 1), None);
-        assert_eq!(required_weights_version(&[3, 3], 1), Some(4));
-        assert_eq!(required_weights_version(&[4, 5], 1), Some(5));
-        assert_eq!(required_weights_version(&[u64::MAX], 0), Some(u64::MAX));
-        assert_eq!(required_weights_version(&[1, 2], u64::MAX), None);
+        // the third waits for the weights trained on the first, the fourth for
+        // those trained on the second: never two chunks on one version after the start.
+        assert_eq!(required_weights_version(3, 1, 1), None);
+        assert_eq!(required_weights_version(3, 2, 1), Some(4));
+        assert_eq!(required_weights_version(3, 3, 1), Some(5));
+        assert_eq!(required_weights_version(u64::MAX, 2, 0), Some(u64::MAX));
+        assert_eq!(required_weights_version(1, 2, u64::MAX), None);
     }
 }

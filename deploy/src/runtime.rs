@@ -23,7 +23,7 @@ use crate::planner::PlannerDriver;
 use crate::robot::{JointCommand, Robot, RobotError, RobotReading};
 use crate::timing::{LoopStats, TimingSummary};
 use crate::weights::{check_layout, WeightsError};
-use lpnav_bus::{Publisher, Subscriber};
+use lpnav_bus::{Publisher, Subscriber, SubscriberStats};
 use lpnav_model::{ActorCritic, BackboneActorCritic, NamedState};
 use lpnav_nav::angles::{body_bearing, distance, world_to_body};
 use lpnav_nav::safety::SafetyFilter;
@@ -141,6 +141,26 @@ pub struct RunSummary {
     pub final_mode: Mode,
     pub robot_time_s: f64,
     pub distance_to_goal_m: Option<f32>,
+    /// What the goal subscriber dropped before the runtime saw it
+    /// (undecodable, another run, lost), when goals come from the bus.
+    pub goal_stream: Option<SubscriberStats>,
+    /// The same for the followed weights.
+    pub weights_stream: Option<SubscriberStats>,
+}
+
+/// One line naming what a subscriber dropped, `None` if it dropped nothing.
+fn stream_drops(what: &str, s: &SubscriberStats) -> Option<String> {
+    let mut parts: Vec<String> = s.decode_errors.iter().map(|(class, n)| format!("{n} {class}")).collect();
+    if s.foreign_run > 0 {
+        parts.push(format!("{} of another run", s.foreign_run));
+    }
+    if s.missing > 0 {
+        parts.push(format!("{} lost in transit", s.missing));
+    }
+    if s.restarts > 0 {
+        parts.push(format!("{} sequence restarts", s.restarts));
+    }
+    (!parts.is_empty()).then(|| format!("  {what} stream: {} delivered; dropped {}", s.delivered, parts.join(", ")))
 }
 
 impl std::fmt::Display for RunSummary {
@@ -155,6 +175,11 @@ impl std::fmt::Display for RunSummary {
             "  telemetry sent {} (errors {}), goals received {} / refused {}, weights applied {} / refused {}, stale steps {}",
             c.telemetry_sent, c.telemetry_errors, c.goals_received, c.goals_refused, c.weights_applied, c.weights_refused, c.stale_steps
         )?;
+        for (what, stats) in [("goal", &self.goal_stream), ("weights", &self.weights_stream)] {
+            if let Some(line) = stats.as_ref().and_then(|s| stream_drops(what, s)) {
+                writeln!(f, "{line}")?;
+            }
+        }
         if c.ray_fault_steps > 0 {
             writeln!(f, "  ray-frame faults stopped the robot for {} steps (last: {})", c.ray_fault_steps, c.last_ray_fault.as_deref().unwrap_or("-"))?;
         }
@@ -271,6 +296,16 @@ impl<R: Robot> Runtime<R> {
     }
     pub fn counters(&self) -> &RuntimeCounters {
         &self.counters
+    }
+    /// The goal subscriber's statistics (decode errors by class, other
+    /// runs, losses), when goals come from the bus.
+    pub fn goal_stream(&self) -> Option<SubscriberStats> {
+        self.io.goals.as_ref().map(Subscriber::stats)
+    }
+    /// Refusals of bus goals by the goal tracker: (out of order, stamped in
+    /// the future, non-finite, speed clamped).
+    pub fn goal_refusals(&self) -> (u64, u64, u64, u64) {
+        (self.goal.out_of_order, self.goal.from_the_future, self.goal.non_finite, self.goal.speed_clamped)
     }
     pub fn backbone_version(&self) -> u64 {
         self.backbone_version
@@ -600,6 +635,8 @@ impl<R: Robot> Runtime<R> {
             final_mode: self.mode.clone(),
             robot_time_s: robot_time,
             distance_to_goal_m: self.last_goal_distance,
+            goal_stream: self.goal_stream(),
+            weights_stream: self.io.weights.as_ref().map(Subscriber::stats),
         })
     }
 }

@@ -20,6 +20,7 @@
 //! [-1, 1] before scaling (`deploy.yaml`, `actions.JointPositionAction`).
 use crate::onnx_proto::*;
 use crate::ExportError;
+use lpnav_model::normalizer::ObsNormalizer;
 use lpnav_model::{BackboneActorCritic, NamedState, StateDict};
 use prost::Message;
 
@@ -139,6 +140,23 @@ impl Graph {
         Ok(self.node("Gemm", &format!("{prefix}.gemm"), &inputs, vec![int("transB", 1)]))
     }
 
+    /// `clip((x - mean) / (sqrt(var) + eps))` exactly as
+    /// `ObsNormalizer::normalize` forms it, constants named after `state`.
+    fn normalise(&mut self, x: &str, norm: &ObsNormalizer, state: &str, name: &str) -> String {
+        let dim = norm.dim();
+        let eps = norm.config().epsilon as f32;
+        let mean: Vec<f32> = norm.mean().iter().map(|&m| m as f32).collect();
+        let denominator: Vec<f32> = norm.var().iter().map(|&v| (v as f32).sqrt() + eps).collect();
+        let mean = self.constant_f32(&format!("{state}.mean_f32"), &[dim], &mean);
+        let denominator = self.constant_f32(&format!("{state}.denominator"), &[dim], &denominator);
+        let clip = norm.config().clip as f32;
+        let lo = self.constant_f32(&format!("{state}.clip_min"), &[], &[-clip]);
+        let hi = self.constant_f32(&format!("{state}.clip_max"), &[], &[clip]);
+        let centred = self.node("Sub", &format!("{name}.centred"), &[x, &mean], vec![]);
+        let scaled = self.node("Div", &format!("{name}.scaled"), &[&centred, &denominator], vec![]);
+        self.node("Clip", &format!("{name}.normalised"), &[&scaled, &lo, &hi], vec![])
+    }
+
     fn elu(&mut self, x: &str) -> String {
         self.node("Elu", &format!("{x}.elu"), &[x], vec![float("alpha", 1.0)])
     }
@@ -158,29 +176,27 @@ pub fn backbone_model(net: &BackboneActorCritic, doc: &str, metadata: &[(String,
     let axis1 = g.constant_i64("axis1", &[1]);
     let (p_start, p_end) = (g.constant_i64("proprio.start", &[0]), g.constant_i64("proprio.end", &[p as i64]));
     let proprio = g.node("Slice", "proprio", &[INPUT, &p_start, &p_end, &axis1], vec![]);
-    let norm = net.actor_normalizer();
-    let eps = norm.config().epsilon as f32;
-    let mean: Vec<f32> = norm.mean().iter().map(|&m| m as f32).collect();
-    let denominator: Vec<f32> = norm.var().iter().map(|&v| (v as f32).sqrt() + eps).collect();
-    let mean = g.constant_f32("actor_obs_norm.mean_f32", &[p], &mean);
-    let denominator = g.constant_f32("actor_obs_norm.denominator", &[p], &denominator);
-    let clip = norm.config().clip as f32;
-    let (lo, hi) = (g.constant_f32("actor_obs_norm.clip_min", &[], &[-clip]), g.constant_f32("actor_obs_norm.clip_max", &[], &[clip]));
-    let centred = g.node("Sub", "proprio.centred", &[&proprio, &mean], vec![]);
-    let scaled = g.node("Div", "proprio.scaled", &[&centred, &denominator], vec![]);
-    let proprio_n = g.node("Clip", "proprio.normalised", &[&scaled, &lo, &hi], vec![]);
+    let proprio_n = g.normalise(&proprio, net.actor_normalizer(), "actor_obs_norm", "proprio");
 
     // Rays: every group through the shared CNN as one batch of images.
     let (r_start, r_end) = (g.constant_i64("rays.start", &[p as i64]), g.constant_i64("rays.end", &[(p + r) as i64]));
-    let rays = g.node("Slice", "rays", &[INPUT, &r_start, &r_end, &axis1], vec![]);
+    let mut rays = g.node("Slice", "rays", &[INPUT, &r_start, &r_end, &axis1], vec![]);
+    // An encoder configured for proximity input sees 1 - rho (read from the
+    // config JSON the weights carry, so older configs without the field work),
+    // or, behind a ray normaliser, the negated normalised rho (as
+    // BackboneActorCritic::encode_rays forms it).
+    let proximity = proximity_input(net);
+    if let Some(norm) = net.ray_normalizer() {
+        rays = g.normalise(&rays, norm, "actor_ray_norm", "rays");
+        if proximity {
+            rays = g.node("Neg", "rays.proximity", &[&rays], vec![]);
+        }
+    } else if proximity {
+        let one = g.constant_f32("rays.one", &[], &[1.0]);
+        rays = g.node("Sub", "rays.proximity", &[&one, &rays], vec![]);
+    }
     let image_shape = g.constant_i64("rays.image_shape", &[-1, 1, grid.rows as i64, grid.cols as i64]);
     let mut x = g.node("Reshape", "rays.images", &[&rays, &image_shape], vec![]);
-    // An encoder configured for proximity input sees 1 - rho (read from the
-    // config JSON the weights carry, so older configs without the field work).
-    if proximity_input(net) {
-        let one = g.constant_f32("rays.one", &[], &[1.0]);
-        x = g.node("Sub", "rays.proximity", &[&one, &x], vec![]);
-    }
     let (mut rows, mut cols, mut channels) = (grid.rows, grid.cols, 1usize);
     let (k, pad) = (enc.kernel, enc.padding);
     for (i, (&out_c, &stride)) in enc.channels.iter().zip(&enc.strides).enumerate() {

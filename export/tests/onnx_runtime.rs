@@ -3,7 +3,7 @@
 //! the G1, the ONNX policy gives tch's deterministic actions within 1e-5,
 //! and deploy.yaml parses (PyYAML) to the simulator's own joint tables.
 //! Skips the Python half with a notice when the venv is absent.
-use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig, NamedState};
+use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig, NamedState, NormalizerConfig};
 use lpnav_sim::env::{EnvConfig, VecEnv};
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
@@ -32,10 +32,11 @@ fn tensor_rows(values: &[f32], cols: usize) -> Tensor {
 
 /// A backbone with random weights whose normaliser holds the statistics of
 /// its own rollout, and the 200 actor observations of that rollout.
-fn rollout_network(cfg: &EnvConfig) -> (BackboneActorCritic, Vec<f32>) {
+fn rollout_network(cfg: &EnvConfig, ray_normalizer: Option<NormalizerConfig>) -> (BackboneActorCritic, Vec<f32>) {
     lpnav_model::runtime::set_threads(1).expect("threads");
     tch::manual_seed(11);
-    let config = BackboneConfig { obs_layout: lpnav_deploy::weights::runtime_layout(), ..Default::default() };
+    let config =
+        BackboneConfig { obs_layout: lpnav_deploy::weights::runtime_layout(), ray_normalizer, ..Default::default() };
     let mut net = BackboneActorCritic::new(config, Device::Cpu).expect("network");
     // Larger action means than a fresh network's (its output layer may start
     // scaled down to ~0.01): the comparison must see actions of useful size.
@@ -61,22 +62,18 @@ fn rollout_network(cfg: &EnvConfig) -> (BackboneActorCritic, Vec<f32>) {
     (net, obs)
 }
 
-#[test]
-fn onnxruntime_gives_tchs_actions_and_deploy_yaml_has_the_sims_tables() {
-    let cfg = EnvConfig::default();
-    let (net, obs) = rollout_network(&cfg);
-    assert_eq!(net.actor_normalizer().count(), ROWS as f64);
-    let dir = tempfile::tempdir().expect("tempdir");
-    let weights = dir.path().join("backbone.safetensors");
+/// Exports `net` to `dir/export`, has onnxruntime run its policy.onnx on
+/// `obs` next to tch's actions from the weights as deploy loads them, checks
+/// they agree to 1e-5 and returns the check script's JSON report.
+fn export_and_check(net: &BackboneActorCritic, obs: &[f32], cfg: &EnvConfig, dir: &Path) -> serde_json::Value {
+    let weights = dir.join("backbone.safetensors");
     net.save_safetensors(&weights, "backbone", 42).expect("save weights");
-
-    let out = dir.path().join("export");
-    let summary = lpnav_export::export(&weights, &out, &cfg).expect("export");
+    let out = dir.join("export");
+    let summary = lpnav_export::export(&weights, &out, cfg).expect("export");
     println!("{summary}");
     assert_eq!(summary.version, 42);
     assert!(out.join("policy.onnx").is_file() && out.join("deploy.yaml").is_file());
 
-    // tch's actions from the weights as deploy loads them.
     let (loaded, _) = lpnav_deploy::weights::load_backbone(&weights).expect("load");
     let (obs_dim, action_dim) = (loaded.dims().obs, loaded.dims().action);
     let actions = loaded.act_deterministic(&tensor_rows(&obs, obs_dim)).to_kind(Kind::Float);
@@ -108,6 +105,27 @@ fn onnxruntime_gives_tchs_actions_and_deploy_yaml_has_the_sims_tables() {
     }
     // A meaningful comparison: the actions are not all ~0.
     assert!(v["max_abs_action"].as_f64().expect("max action") > 0.05, "{}", v["max_abs_action"]);
+    v
+}
+
+#[test]
+fn a_ray_normaliser_is_folded_into_the_onnx_graph_too() {
+    let cfg = EnvConfig::default();
+    let ray_norm = NormalizerConfig { epsilon: 1.0, clip: 10.0 };
+    let (net, obs) = rollout_network(&cfg, Some(ray_norm));
+    assert_eq!(net.ray_normalizer().map(|n| n.count()), Some(ROWS as f64));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let v = export_and_check(&net, &obs, &cfg, dir.path());
+    assert_eq!(v["inputs"], serde_json::json!([["obs", ["batch", 289], "tensor(float)"]]));
+}
+
+#[test]
+fn onnxruntime_gives_tchs_actions_and_deploy_yaml_has_the_sims_tables() {
+    let cfg = EnvConfig::default();
+    let (net, obs) = rollout_network(&cfg, None);
+    assert_eq!(net.actor_normalizer().count(), ROWS as f64);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let v = export_and_check(&net, &obs, &cfg, dir.path());
 
     // deploy.yaml says what the simulator trains with.
     let d = &v["deploy"];

@@ -77,6 +77,10 @@ scalar_row! {
     /// Gaussian KL after the first and the last epoch.
     kl_after_first_epoch,
     kl_after_last_epoch,
+    /// Mean KL the adaptive schedule saw over the update's mini-batches.
+    kl_schedule,
+    /// KL from the policy at the update's start to its end (the update alone).
+    kl_update,
     /// Action dimension with the largest share of the final KL, and its share.
     kl_top_dim,
     kl_top_dim_share,

@@ -635,6 +635,8 @@ pub fn run_learner(
             kl_before_update: upd.kl_before_update,
             kl_after_first_epoch: upd.kl_after_epoch.first().copied().unwrap_or(f64::NAN),
             kl_after_last_epoch: upd.kl_after_epoch.last().copied().unwrap_or(f64::NAN),
+            kl_schedule: upd.gaussian_kl,
+            kl_update: upd.kl_update,
             kl_top_dim: upd.kl_top_dim as f64,
             kl_top_dim_share: upd.kl_top_dim_share,
             kl_mean_share: upd.kl_mean_share,

@@ -9,9 +9,16 @@
 //!        normalise(proprio ++ privileged) ++ own RayEncoder(rays) -> MLP (512,256,128) ELU -> value
 //! ```
 //!
-//! Rays are not normalised: they already lie in [0, 1] and are images for
-//! the CNN, and per-cell standardisation would blow up cells that were
-//! constant (all "no return") during the flat stage of the curriculum.
+//! Rays already lie in [0, 1] and are images for the CNN. Per-cell
+//! standardisation would blow up cells that were constant (all "no return")
+//! during the flat stage of the curriculum, so by default they go in raw.
+//! With [`BackboneConfig::ray_normalizer`] each cell is centred on its
+//! running mean and divided by `std + epsilon` with a large epsilon (1:
+//! centring, with a scale never below 1): a view that hardly changes, such
+//! as the floor seen on the flat stage, then gives near-zero features
+//! instead of a constant image whose gradient has one sign for every
+//! sample, which Adam turns into a coherent drift of all encoder weights
+//! and a KL of ~0.03 per update at lr 1e-5 (measured on the G1 campaign).
 //!
 //! ```
 //! use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig};
@@ -71,6 +78,10 @@ pub struct BackboneConfig {
     /// torque limit) and make them swing with every early update.
     pub actor_output_init_scale: f64,
     pub normalizer: NormalizerConfig,
+    /// Centre (and bound the scale of) every ray cell with running
+    /// statistics before the CNNs; shared by actor and critic. `None` (the
+    /// default, and what weights files from before the field mean): raw rays.
+    pub ray_normalizer: Option<NormalizerConfig>,
 }
 
 impl Default for BackboneConfig {
@@ -87,6 +98,7 @@ impl Default for BackboneConfig {
             init_std: 1.0,
             actor_output_init_scale: 0.01,
             normalizer: NormalizerConfig::default(),
+            ray_normalizer: None,
         }
     }
 }
@@ -107,6 +119,7 @@ pub struct BackboneActorCritic {
     vs: nn::VarStore,
     actor_norm: ObsNormalizer,
     critic_norm: ObsNormalizer,
+    ray_norm: Option<ObsNormalizer>,
     actor_encoder: RayEncoder,
     actor_mlp: Mlp,
     actor_mean: nn::Linear,
@@ -154,11 +167,13 @@ impl BackboneActorCritic {
         let critic_value = nn::linear(&critic / "value", critic_mlp.output_dim() as i64, 1, Default::default());
         let actor_norm = ObsNormalizer::new(config.proprio_dim, config.normalizer, device);
         let critic_norm = ObsNormalizer::new(config.proprio_dim + config.privileged_dim, config.normalizer, device);
+        let ray_norm = config.ray_normalizer.map(|c| ObsNormalizer::new(config.rays.dim(), c, device));
         Ok(Self {
             config,
             vs,
             actor_norm,
             critic_norm,
+            ray_norm,
             actor_encoder,
             actor_mlp,
             actor_mean,
@@ -203,6 +218,27 @@ impl BackboneActorCritic {
         &self.critic_norm
     }
 
+    /// The ray normaliser, when the config has one.
+    pub fn ray_normalizer(&self) -> Option<&ObsNormalizer> {
+        self.ray_norm.as_ref()
+    }
+
+    /// `encoder` on the ray columns `rays [B, groups*rows*cols]`: raw, or
+    /// normalised (negated for a proximity encoder, so that more return
+    /// than usual stays positive) when the config has a ray normaliser.
+    fn encode_rays(&self, encoder: &RayEncoder, rays: &Tensor) -> Tensor {
+        match &self.ray_norm {
+            None => encoder.forward(rays),
+            Some(norm) => {
+                let mut z = norm.normalize(rays);
+                if encoder.takes_proximity() {
+                    z = z.neg();
+                }
+                encoder.forward_images(&z)
+            }
+        }
+    }
+
     /// The critic's non-ray columns: proprio ++ privileged.
     fn critic_plain_part(&self, critic_obs: &Tensor) -> Tensor {
         let c = &self.config;
@@ -230,7 +266,7 @@ impl ActorCritic for BackboneActorCritic {
     fn action_mean(&self, obs: &Tensor) -> Tensor {
         let (p, r) = (self.config.proprio_dim as i64, self.config.rays.dim() as i64);
         let proprio = self.actor_norm.normalize(&obs.narrow(1, 0, p));
-        let rays = self.actor_encoder.forward(&obs.narrow(1, p, r));
+        let rays = self.encode_rays(&self.actor_encoder, &obs.narrow(1, p, r));
         self.actor_mean.forward(&self.actor_mlp.forward_concat(&[proprio, rays]))
     }
     fn log_std(&self) -> Tensor {
@@ -239,12 +275,15 @@ impl ActorCritic for BackboneActorCritic {
     fn value(&self, critic_obs: &Tensor) -> Tensor {
         let (p, r) = (self.config.proprio_dim as i64, self.config.rays.dim() as i64);
         let plain = self.critic_norm.normalize(&self.critic_plain_part(critic_obs));
-        let rays = self.critic_encoder.forward(&critic_obs.narrow(1, p, r));
+        let rays = self.encode_rays(&self.critic_encoder, &critic_obs.narrow(1, p, r));
         self.critic_value.forward(&self.critic_mlp.forward_concat(&[plain, rays])).squeeze_dim(-1)
     }
     fn update_normalizers(&mut self, obs: &Tensor, critic_obs: &Tensor) -> Result<(), ModelError> {
         self.check_inputs(obs, critic_obs)?;
         self.actor_norm.update(&obs.narrow(1, 0, self.config.proprio_dim as i64))?;
+        if let Some(norm) = &mut self.ray_norm {
+            norm.update(&obs.narrow(1, self.config.proprio_dim as i64, self.config.rays.dim() as i64))?;
+        }
         let plain = self.critic_plain_part(critic_obs);
         self.critic_norm.update(&plain)
     }
@@ -262,15 +301,14 @@ impl NamedState for BackboneActorCritic {
         serde_json::to_string(&self.config).unwrap_or_default()
     }
     fn state_dict(&self) -> Result<StateDict, ModelError> {
-        network_state(&self.vs, &[("actor_obs_norm", &self.actor_norm), ("critic_obs_norm", &self.critic_norm)])
+        let mut norms = vec![("actor_obs_norm", &self.actor_norm), ("critic_obs_norm", &self.critic_norm)];
+        norms.extend(self.ray_norm.as_ref().map(|n| ("actor_ray_norm", n)));
+        network_state(&self.vs, &norms)
     }
     fn load_state_dict(&mut self, state: &StateDict) -> Result<(), ModelError> {
         let expected = self.state_dict()?;
-        load_network_state(
-            &self.vs,
-            state,
-            &expected,
-            &mut [("actor_obs_norm", &mut self.actor_norm), ("critic_obs_norm", &mut self.critic_norm)],
-        )
+        let mut norms = vec![("actor_obs_norm", &mut self.actor_norm), ("critic_obs_norm", &mut self.critic_norm)];
+        norms.extend(self.ray_norm.as_mut().map(|n| ("actor_ray_norm", n)));
+        load_network_state(&self.vs, state, &expected, &mut norms)
     }
 }

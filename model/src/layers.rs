@@ -191,14 +191,26 @@ impl RayEncoder {
 
     /// `rays [B, groups*rows*cols]` -> features `[B, groups*feature_dim]`.
     pub fn forward(&self, rays: &Tensor) -> Tensor {
-        let batch = rays.size()[0];
-        let mut x = rays.reshape([batch * self.grid.groups as i64, 1, self.grid.rows as i64, self.grid.cols as i64]);
         if self.proximity_input {
             // 1 - rho in one fresh buffer (neg allocates, the add is in place).
-            let mut proximity = x.neg();
+            let mut proximity = rays.neg();
             let _ = proximity.g_add_scalar_(1.0);
-            x = proximity;
+            self.forward_images(&proximity)
+        } else {
+            self.forward_images(rays)
         }
+    }
+
+    /// Whether [`forward`](Self::forward) turns ranges into proximities first.
+    pub fn takes_proximity(&self) -> bool {
+        self.proximity_input
+    }
+
+    /// The CNN on inputs already prepared (no proximity transform), e.g.
+    /// centred by the backbone's ray normaliser.
+    pub fn forward_images(&self, images: &Tensor) -> Tensor {
+        let batch = images.size()[0];
+        let mut x = images.reshape([batch * self.grid.groups as i64, 1, self.grid.rows as i64, self.grid.cols as i64]);
         for conv in &self.convs {
             x = elu_in_place(conv.forward(&x));
         }

@@ -20,7 +20,7 @@ pub struct PolicyDims {
 /// Whether an actor-critic tensor belongs to the acting side: the
 /// `actor.*` variables and the `actor_obs_norm.*` statistics.
 pub fn is_actor_tensor(name: &str) -> bool {
-    name.starts_with("actor.") || name.starts_with("actor_obs_norm.")
+    name.starts_with("actor.") || name.starts_with("actor_obs_norm.") || name.starts_with("actor_ray_norm.")
 }
 
 /// What the actor process records per step (all without gradient).

@@ -465,3 +465,41 @@ fn thread_count_is_explicit() {
     assert_eq!(tch::get_num_threads(), 1);
     assert!(lpnav_model::runtime::set_threads(0).is_err());
 }
+
+#[test]
+fn a_ray_normaliser_makes_the_usual_view_inert_and_travels_with_the_policy() {
+    setup(5);
+    let ray_norm = NormalizerConfig { epsilon: 1.0, clip: 10.0 };
+    let mut net =
+        BackboneActorCritic::new(BackboneConfig { ray_normalizer: Some(ray_norm), ..Default::default() }, Device::Cpu)
+            .unwrap();
+    let d = net.dims();
+    let p = net.config().proprio_dim as i64;
+    // Every row sees the same floor image (0.7 everywhere) and random proprio.
+    let obs = Tensor::cat(&[randn(&[64, p]), Tensor::full([64, d.obs as i64 - p], 0.7, (Kind::Float, Device::Cpu))], 1);
+    let critic = Tensor::cat(&[obs.shallow_clone(), randn(&[64, (d.critic_obs - d.obs) as i64])], 1);
+    net.update_normalizers(&obs, &critic).unwrap();
+    assert_eq!(net.ray_normalizer().map(|n| n.count()), Some(64.0));
+    // The image the rays always show is centred to zero: the actions equal
+    // those of a network that sees no rays at all (a zero image).
+    let raw = BackboneActorCritic::new(BackboneConfig::default(), Device::Cpu).unwrap();
+    let mut same_weights = lpnav_model::StateDict::new();
+    for (name, t) in net.state_dict().unwrap().iter().filter(|(name, _)| !name.starts_with("actor_ray_norm.")) {
+        same_weights.insert(name.clone(), t.clone());
+    }
+    let mut raw = raw;
+    raw.load_state_dict(&same_weights).unwrap();
+    let no_return = Tensor::cat(&[obs.narrow(1, 0, p), Tensor::ones([64, d.obs as i64 - p], (Kind::Float, Device::Cpu))], 1);
+    let diff = (net.act_deterministic(&obs) - raw.act_deterministic(&no_return)).abs().max().double_value(&[]);
+    assert!(diff < 1e-5, "the usual view is inert: {diff}");
+    // The statistics are part of the policy: an update carries them and
+    // a fresh network that takes it normalises the same way.
+    let update = net.to_policy_update("backbone", 3).unwrap();
+    assert!(update.tensors.iter().any(|t| t.name == "actor_ray_norm.mean"), "policy-only weights carry the ray statistics");
+    let mut follower =
+        BackboneActorCritic::new(BackboneConfig { ray_normalizer: Some(ray_norm), ..Default::default() }, Device::Cpu)
+            .unwrap();
+    follower.load_weights_update(&update).unwrap();
+    let diff = (net.act_deterministic(&obs) - follower.act_deterministic(&obs)).abs().max().double_value(&[]);
+    assert_eq!(diff, 0.0);
+}

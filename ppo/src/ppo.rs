@@ -68,6 +68,21 @@ pub enum LrSchedule {
     Fixed,
 }
 
+/// Which policy the adaptive schedule measures the KL from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KlReference {
+    /// The learner's policy as it was when this update began (one forward
+    /// pass over the batch before the first step). Equal to rsl_rl's rule on
+    /// on-policy data; under policy lag it measures only this update's own
+    /// step, so the rate does not shrink for the lag.
+    UpdateStart,
+    /// The behaviour policy that produced the samples (their stored means
+    /// and stds): under lag k it includes k earlier updates' KL, which
+    /// drives the adaptive rate to its floor.
+    Behaviour,
+}
+
 /// Every PPO hyperparameter. Missing fields take the defaults (the paper's
 /// values); unknown fields are refused.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -87,6 +102,9 @@ pub struct PpoConfig {
     pub schedule: LrSchedule,
     /// KL(old || new) the adaptive schedule aims for.
     pub desired_kl: f64,
+    /// What "old" is in that KL: the policy at the update's start or the
+    /// behaviour policy of the samples.
+    pub kl_reference: KlReference,
     /// Factor the adaptive schedule divides or multiplies the rate by.
     pub lr_factor: f64,
     /// Lower clamp of the adaptive learning rate.
@@ -132,6 +150,7 @@ impl Default for PpoConfig {
             learning_rate: 1e-3,
             schedule: LrSchedule::Adaptive,
             desired_kl: 0.01,
+            kl_reference: KlReference::UpdateStart,
             lr_factor: 1.5,
             min_learning_rate: 1e-5,
             max_learning_rate: 1e-2,
@@ -500,7 +519,8 @@ pub struct UpdateStats {
     pub entropy: f64,
     /// `mean((r - 1) - ln r)`: non-negative sample estimate of KL(old || new).
     pub approx_kl: f64,
-    /// Analytic Gaussian KL(old || new), what the adaptive schedule watches.
+    /// Analytic Gaussian KL(old || new), what the adaptive schedule watches
+    /// (old per [`PpoConfig::kl_reference`]).
     pub gaussian_kl: f64,
     /// Share of samples whose ratio left `[1 - eps, 1 + eps]`.
     pub clip_fraction: f64,
@@ -529,6 +549,10 @@ pub struct UpdateStats {
     /// first mini-batch of the next epoch (after the last: on one extra
     /// mini-batch, no gradient).
     pub kl_after_epoch: Vec<f64>,
+    /// Gaussian KL(update start || current) after the last epoch, on the
+    /// same extra mini-batch: how far this update alone moved the policy
+    /// (NaN unless `kl_reference` is `update_start`).
+    pub kl_update: f64,
     /// Action dimension that carries the largest share of the final KL.
     pub kl_top_dim: usize,
     /// Its share of the final KL, in [0, 1].
@@ -632,6 +656,13 @@ impl<M: ActorCritic> Ppo<M> {
         // Each step leaves the gradients at zero for the next; this clears
         // any a caller's own backward pass left behind.
         self.optimizer.zero_grad();
+        let update_start = (config.kl_reference == KlReference::UpdateStart && batch_size > 0).then(|| {
+            tch::no_grad(|| {
+                let mean = self.model.action_mean(&batch.obs);
+                let std = self.model.log_std().exp().expand_as(&mean).contiguous();
+                (mean, std)
+            })
+        });
 
         for epoch in 0..config.num_epochs {
             let order = shuffled_indices(batch_size, mix_seed(config.seed, self.version, epoch as u64));
@@ -641,16 +672,22 @@ impl<M: ActorCritic> Ppo<M> {
                 let eval = self.model.evaluate(&pick(&batch.obs), &pick(&batch.critic_obs), &pick(&batch.actions));
 
                 // The schedule looks at the policy before this step's gradient (rsl_rl).
-                let gaussian_kl = tch::no_grad(|| {
-                    gaussian_kl(&pick(&batch.old_means), &pick(&batch.old_stds), &eval.mean, &eval.std)
-                        .mean(Kind::Float)
-                        .double_value(&[])
-                });
-                if mb == 0 {
+                let kl_from = |mean: &Tensor, std: &Tensor| {
+                    tch::no_grad(|| {
+                        gaussian_kl(&pick(mean), &pick(std), &eval.mean, &eval.std).mean(Kind::Float).double_value(&[])
+                    })
+                };
+                let behaviour_kl =
+                    (mb == 0 || update_start.is_none()).then(|| kl_from(&batch.old_means, &batch.old_stds));
+                let gaussian_kl = match (&update_start, behaviour_kl) {
+                    (Some((mean, std)), _) => kl_from(mean, std),
+                    (None, kl) => kl.unwrap_or(f64::NAN),
+                };
+                if let (0, Some(behaviour_kl)) = (mb, behaviour_kl) {
                     if epoch == 0 {
-                        kl_before_update = gaussian_kl;
+                        kl_before_update = behaviour_kl;
                     } else {
-                        kl_after_epoch.push(gaussian_kl);
+                        kl_after_epoch.push(behaviour_kl);
                     }
                 }
                 self.learning_rate = adapt_learning_rate(self.learning_rate, gaussian_kl, &config);
@@ -693,6 +730,7 @@ impl<M: ActorCritic> Ppo<M> {
         // The KL after the last epoch, and where it comes from, on the first
         // mini-batch of a fresh shuffle (forward only).
         let (mut kl_top_dim, mut kl_top_dim_share, mut kl_mean_share) = (0, f64::NAN, f64::NAN);
+        let mut kl_update = f64::NAN;
         if batch_size > 0 {
             let order = shuffled_indices(batch_size, mix_seed(config.seed, self.version, config.num_epochs as u64));
             let index = Tensor::from_slice(&order[..mini_batch.min(batch_size)]).to_device(device);
@@ -702,6 +740,11 @@ impl<M: ActorCritic> Ppo<M> {
                 let std = self.model.log_std().exp().expand_as(&mean);
                 (mean, std)
             });
+            if let Some((start_mean, start_std)) = &update_start {
+                kl_update = tch::no_grad(|| {
+                    gaussian_kl(&pick(start_mean), &pick(start_std), &mean, &std).mean(Kind::Float).double_value(&[])
+                });
+            }
             let (total, mean_part) = kl_per_dimension(&pick(&batch.old_means), &pick(&batch.old_stds), &mean, &std);
             let sum: f64 = total.iter().sum();
             kl_after_epoch.push(sum);
@@ -711,7 +754,11 @@ impl<M: ActorCritic> Ppo<M> {
             }
             kl_mean_share = if sum > 0.0 { mean_part.iter().sum::<f64>() / sum } else { f64::NAN };
         }
-        let moments = |t: &Tensor| tch::no_grad(|| (t.mean(Kind::Double).double_value(&[]), t.std(false).to_kind(Kind::Double).double_value(&[])));
+        let moments = |t: &Tensor| {
+            tch::no_grad(|| {
+                (t.mean(Kind::Double).double_value(&[]), t.std(false).to_kind(Kind::Double).double_value(&[]))
+            })
+        };
         let (advantage_mean, advantage_std) = moments(&batch.advantages);
         let (value_mean, value_std) = moments(&batch.values);
         let (_, return_std) = moments(&batch.returns);
@@ -737,6 +784,7 @@ impl<M: ActorCritic> Ppo<M> {
             version: self.version,
             kl_before_update,
             kl_after_epoch,
+            kl_update,
             kl_top_dim,
             kl_top_dim_share,
             kl_mean_share,

@@ -1,12 +1,15 @@
-//! A hostile peer on 127.0.0.1 against a running learner and a running
-//! actor (real Zenoh sessions, the real MuJoCo envs and libtorch): crafted
+//! A hostile peer on 127.0.0.1 against a running learner, a running actor
+//! and a running deploy loop (real Zenoh sessions, the real MuJoCo envs and
+//! libtorch): crafted
 //! envelopes (garbage, a future schema version, shapes that overflow, a
 //! huge sequence number, another run id, another learner epoch, a version
 //! from the future, a bad checksum) are each dropped and counted under a
 //! name, nothing panics, and the good messages between them still train.
 //! Bad config files are refused by `lpnav learner` / `lpnav actor` as
-//! processes, naming the field. (The deploy runtime's own refusals are
-//! tested with the deploy crate.)
+//! processes, naming the field. The deploy loop takes crafted goals
+//! (garbage, a future schema, NaN, another run, an hour-ahead stamp, a speed
+//! of 30 m/s, sequence numbers at u64::MAX), counts each by name, and still
+//! follows the good goal that comes after them.
 use lpnav_actor::{run_actor, ActorConfig};
 use lpnav_bus::{free_loopback_endpoint, Bus, BusConfig, RawPublisher, Subscriber};
 use lpnav_learner::{run_learner, LearnerConfig, RunDir};
@@ -443,4 +446,97 @@ fn learner_and_actor_processes_refuse_bad_config_fields_by_name() {
             "{command} with {body:?} panicked: {stderr}"
         );
     }
+}
+
+/// Steps the runtime at ~50 Hz for `seconds` (the sim robot advancing one
+/// control period per step), so that bus goals are taken in.
+fn step_for(rt: &mut lpnav_deploy::Runtime<lpnav_deploy::SimRobot>, seconds: f64) {
+    let started = Instant::now();
+    while started.elapsed().as_secs_f64() < seconds {
+        rt.step().expect("the runtime keeps stepping");
+        rt.advance(0.02).expect("physics");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_running_deploy_counts_crafted_goals_and_still_follows_a_good_one() {
+    use lpnav_deploy::{DeployConfig, GoalSource, JointTable, Mode, Runtime, RuntimeIo, SimRobot};
+    use lpnav_proto::messages::NavGoal;
+    let run = "hostile-d";
+    let ep = free_loopback_endpoint().unwrap();
+    let robot_bus = Bus::open(&BusConfig::loopback(run, &[ep.as_str()], &[]).with_sender("robot")).unwrap();
+    let peer = Bus::open(&BusConfig::loopback(run, &[], &[ep.as_str()]).with_sender("evil")).unwrap();
+    let goals = robot_bus.subscribe::<NavGoal>(&robot_bus.keys().goal()).unwrap();
+    // Untrained weights fall within seconds: the fall checks are off so
+    // that the goal logic alone decides the mode.
+    let cfg = DeployConfig { tilt_limit_deg: 180.0, min_base_height_m: -1.0, ..DeployConfig::default() };
+    let model = lpnav_sim::scene::load_training_model(16, &lpnav_sim::scene::default_cache_dir()).unwrap();
+    let layout = lpnav_sim::layouts::generate(&Default::default(), lpnav_proto::layout::LayoutFamily::Flat, 0);
+    let robot = SimRobot::new(&model, &cfg.robot, &cfg.nav.sensors, &layout, cfg.sim.clone()).unwrap();
+    let joints = JointTable::from_g1(robot.g1());
+    tch::manual_seed(1);
+    let net = BackboneActorCritic::new(
+        BackboneConfig { obs_layout: lpnav_deploy::weights::runtime_layout(), ..Default::default() },
+        tch::Device::Cpu,
+    )
+    .unwrap();
+    let max_speed = cfg.max_goal_speed_mps;
+    let mut rt = Runtime::new(cfg, robot, joints, net, 1, GoalSource::Bus, RuntimeIo { goals: Some(goals), ..Default::default() })
+        .unwrap();
+
+    let raw = peer.raw_publisher(&peer.keys().goal()).unwrap();
+    wait_subscribed(&raw);
+    let now_ns = || std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64;
+    let goal = |body: [f32; 2], speed: f32, stamp_ns: u64| NavGoal { goal_body: body, speed, stamp_ns };
+    let good = |seq: u64, g: &NavGoal| envelope::encode(&header(run, "evil", seq), g).unwrap();
+    // Undecodable: garbage, a future schema, a NaN goal written past
+    // `encode`'s validation; another run's goal on this run's key.
+    raw.send(b"\x00\x01 not a goal".to_vec()).unwrap();
+    let mut future_schema = good(0, &goal([1.0, 0.0], 0.5, now_ns()));
+    future_schema[4..6].copy_from_slice(&(SCHEMA_VERSION + 1).to_le_bytes());
+    raw.send(future_schema).unwrap();
+    raw.send(raw_envelope(SCHEMA_VERSION, &header(run, "evil", 1), &goal([f32::NAN, 0.0], 0.5, now_ns()))).unwrap();
+    raw.send(envelope::encode(&header("smoke", "evil", 2), &goal([9.0, 9.0], 0.5, now_ns())).unwrap()).unwrap();
+    // Decodable but refused by the goal logic: stamped an hour ahead (would
+    // lock out every later goal), then sequence numbers at u64::MAX.
+    raw.send(good(3, &goal([9.0, -9.0], 0.5, now_ns() + 3_600_000_000_000))).unwrap();
+    step_for(&mut rt, 0.5);
+    assert_eq!(*rt.mode(), Mode::NoGoal, "nothing crafted was taken as a goal: {:?}", rt.mode());
+
+    // A speed far above the trained maximum is clamped; the sequence number
+    // jumps to u64::MAX and back (the counters saturate, nothing panics).
+    raw.send(good(u64::MAX, &goal([5.0, 0.0], 30.0, now_ns()))).unwrap();
+    raw.send(good(4, &goal([5.0, 0.0], 30.0, now_ns()))).unwrap();
+    let mut walked = None;
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(3) {
+        raw.send(good(5 + started.elapsed().as_millis() as u64, &goal([5.0, 0.0], 30.0, now_ns()))).unwrap();
+        let t = rt.step().expect("step");
+        rt.advance(0.02).expect("physics");
+        if *rt.mode() == Mode::Walk {
+            walked = Some(t.cmd_goal.speed);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(walked, Some(max_speed), "the good goal is followed, at the clamped speed");
+
+    let stream = rt.goal_stream().expect("bus goals");
+    let errors = &stream.decode_errors;
+    assert_eq!(errors.get("bad_magic"), Some(&1), "{errors:?}");
+    assert_eq!(errors.get("version_mismatch"), Some(&1), "{errors:?}");
+    assert_eq!(errors.get("invalid"), Some(&1), "{errors:?}");
+    assert_eq!(stream.foreign_run, 1, "{stream:?}");
+    assert!(stream.restarts >= 1, "the jump back from u64::MAX is a restart: {stream:?}");
+    let (_, from_the_future, _, clamped) = rt.goal_refusals();
+    assert_eq!(from_the_future, 1);
+    assert!(clamped >= 1);
+    assert_eq!(rt.counters().goals_refused, 1, "only the future-stamped goal reached the tracker and was refused");
+    let summary = rt.run(&lpnav_deploy::RunOptions { duration_s: Some(0.1), realtime: false }, &AtomicBool::new(false), None).unwrap();
+    let text = summary.to_string();
+    assert!(text.contains("goal stream") && text.contains("bad_magic") && text.contains("of another run"), "{text}");
+    drop(rt);
+    let _ = peer.close();
+    let _ = robot_bus.close();
 }

@@ -416,7 +416,7 @@ impl<R: Robot> Runtime<R> {
             return frame;
         }
         let height = s.odometry.map(|o| o.base_pos[2]).filter(|z| z.is_finite() && *z > 0.0).unwrap_or(self.cfg.robot.base_height);
-        let rot = lpnav_nav::raygrid::mat3_from_quat_wxyz(s.base_quat);
+        let rot = lpnav_nav::raygrid::rotation_from_quat_wxyz(s.base_quat);
         let grid = &self.cfg.nav.sensors.grid;
         let floor_m = self.ray_geometry.floor_ranges(height as f32, &rot, grid.range_m);
         lpnav_nav::raygrid::obstacle_frame(&frame, &floor_m, grid, floor.tolerance_fraction)

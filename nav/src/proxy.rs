@@ -13,7 +13,8 @@
 //! information it has on the robot.
 use crate::angles::{rotate_body_to_world, wrap_pi};
 use crate::error::{check, ConfigError};
-use crate::raygrid::{rot_z, standard_normal, RayFrame, RayGeometry, RaySensor, SensorConfig};
+use crate::raygrid::{standard_normal, RayFrame, RayGeometry, RaySensor, SensorConfig};
+use nalgebra::{Rotation3, Vector3};
 use crate::safety::{SafetyFilter, SafetyFilterConfig};
 use crate::{seeded_rng, NavConfig, NavRng};
 use lpnav_proto::layout::{LayoutSpec, Pose2};
@@ -250,12 +251,12 @@ impl ProxyBody {
     /// filter, track, integrate, check contacts.
     pub fn step(&mut self, cmd: Command, layout: &LayoutSpec, dt: f32) -> ProxyStep {
         let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
-        let base = [self.pose.x, self.pose.y, self.cfg.base_height_m];
-        let rot = rot_z(self.pose.yaw);
+        let base = Vector3::new(self.pose.x, self.pose.y, self.cfg.base_height_m);
+        let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), self.pose.yaw);
         let range = self.sensor.grid().range_m;
         let geometry = &self.geometry;
         let floor = self.sensor.floor_returns();
-        let (rays, fresh_rays) = self.sensor.observe_posed(dt, &mut self.rng, base[2], &rot, |out| {
+        let (rays, fresh_rays) = self.sensor.observe_posed(dt, &mut self.rng, base.z, &rot, |out| {
             geometry.cast_frame(base, &rot, &layout.obstacles, range, floor, out);
         });
         let rays = *rays;

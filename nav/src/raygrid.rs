@@ -9,13 +9,10 @@ use crate::error::{check, ConfigError, InputError};
 use crate::NavRng;
 use lpnav_proto::layout::BoxObstacle;
 use lpnav_proto::messages::{RAY_GROUPS, RAY_ZONES};
+use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-/// A 3-vector (x, y, z).
-pub type Vec3 = [f32; 3];
-/// A 3x3 rotation, row-major: `m[row][col]`.
-pub type Mat3 = [[f32; 3]; 3];
 /// One observation of all three groups: front, left, right, each 8x8
 /// row-major (the layout of `Telemetry::rays`).
 pub type RayFrame = [f32; RAY_GROUPS * RAY_ZONES];
@@ -99,14 +96,14 @@ impl RaycastGrid {
     /// `normalise([1, tan(az), tan(el)])`, whose horizontal angle
     /// `atan2(y, x)` is exactly the column angle and whose vertical angle
     /// `atan2(z, x)` is exactly the row angle.
-    pub fn zone_directions(&self) -> Vec<Vec3> {
+    pub fn zone_directions(&self) -> Vec<Vector3<f32>> {
         let mut dirs = Vec::with_capacity(self.rows * self.cols);
         for r in 0..self.rows {
             let tz = self.row_elevation(r).tan();
             for c in 0..self.cols {
                 let ty = self.column_azimuth(c).tan();
                 let n = (1.0 + ty * ty + tz * tz).sqrt();
-                dirs.push([1.0 / n, ty / n, tz / n]);
+                dirs.push(Vector3::new(1.0 / n, ty / n, tz / n));
             }
         }
         dirs
@@ -140,7 +137,7 @@ pub struct SensorMount {
     /// Label used in logs.
     pub name: String,
     /// Sensor origin in the base frame (x forward, y left, z up), m.
-    pub pos: Vec3,
+    pub pos: Vector3<f32>,
     /// Rotation of the sensor's forward axis about base z, deg, CCW positive.
     pub yaw_deg: f32,
     /// Tilt about the sensor's y axis after the yaw, deg; positive tilts the
@@ -167,8 +164,9 @@ impl SensorMount {
 
     /// Rotation taking sensor-frame vectors into the base frame:
     /// `Rz(yaw) * Ry(pitch)`.
-    pub fn rotation(&self) -> Mat3 {
-        mat_mul(&rot_z(self.yaw_deg.to_radians()), &rot_y(self.pitch_deg.to_radians()))
+    pub fn rotation(&self) -> Rotation3<f32> {
+        Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw_deg.to_radians())
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), self.pitch_deg.to_radians())
     }
 }
 
@@ -191,7 +189,12 @@ pub struct RayMounts {
 impl Default for RayMounts {
     fn default() -> Self {
         let mount =
-            |name: &str, pos: Vec3, yaw_deg: f32| SensorMount { name: name.to_owned(), pos, yaw_deg, pitch_deg: 0.0 };
+            |name: &str, [x, y, z]: [f32; 3], yaw_deg: f32| SensorMount {
+                name: name.to_owned(),
+                pos: Vector3::new(x, y, z),
+                yaw_deg,
+                pitch_deg: 0.0,
+            };
         Self {
             front: mount("front", [0.10, 0.0, 0.20], 0.0),
             // The side groups sit at the chest's front corners: 10 cm
@@ -411,9 +414,9 @@ impl SampleHold {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RayGeometry {
     /// Sensor origins in the base frame, frame order.
-    pub origins_base: [Vec3; RAY_GROUPS],
+    pub origins_base: [Vector3<f32>; RAY_GROUPS],
     /// Unit zone directions in the base frame, frame order, 3 x 64.
-    pub dirs_base: Vec<Vec3>,
+    pub dirs_base: Vec<Vector3<f32>>,
 }
 
 impl RayGeometry {
@@ -425,7 +428,7 @@ impl RayGeometry {
             .iter()
             .flat_map(|m| {
                 let r = m.rotation();
-                sensor_dirs.iter().map(move |d| mat_vec(&r, *d))
+                sensor_dirs.iter().map(move |d| r * d)
             })
             .collect();
         Self { origins_base, dirs_base }
@@ -433,9 +436,13 @@ impl RayGeometry {
 
     /// Ray origins and directions in the world frame for a base at
     /// `base_pos` with orientation `base_rot` (base -> world).
-    pub fn world_rays(&self, base_pos: Vec3, base_rot: &Mat3) -> ([Vec3; RAY_GROUPS], Vec<Vec3>) {
-        let origins = self.origins_base.map(|o| add(base_pos, mat_vec(base_rot, o)));
-        let dirs = self.dirs_base.iter().map(|d| mat_vec(base_rot, *d)).collect();
+    pub fn world_rays(
+        &self,
+        base_pos: Vector3<f32>,
+        base_rot: &Rotation3<f32>,
+    ) -> ([Vector3<f32>; RAY_GROUPS], Vec<Vector3<f32>>) {
+        let origins = self.origins_base.map(|o| base_pos + base_rot * o);
+        let dirs = self.dirs_base.iter().map(|d| base_rot * d).collect();
         (origins, dirs)
     }
 
@@ -444,8 +451,8 @@ impl RayGeometry {
     #[allow(clippy::too_many_arguments)]
     pub fn cast_frame(
         &self,
-        base_pos: Vec3,
-        base_rot: &Mat3,
+        base_pos: Vector3<f32>,
+        base_rot: &Rotation3<f32>,
         boxes: &[BoxObstacle],
         range_m: f32,
         floor: bool,
@@ -464,14 +471,14 @@ impl RayGeometry {
     /// The range at which each zone's ray meets the ground plane z = 0 for a
     /// base at height `base_z` with orientation `base_rot`, m (infinity if
     /// it never does within `range_m`).
-    pub fn floor_ranges(&self, base_z: f32, base_rot: &Mat3, range_m: f32) -> RayFrame {
+    pub fn floor_ranges(&self, base_z: f32, base_rot: &Rotation3<f32>, range_m: f32) -> RayFrame {
         // Only heights matter for the ground plane; no world-ray vectors are kept.
         let mut out = [f32::INFINITY; RAY_GROUPS * RAY_ZONES];
         for (g, origin_base) in self.origins_base.iter().enumerate() {
-            let origin = add([0.0, 0.0, base_z], mat_vec(base_rot, *origin_base));
+            let origin = Vector3::new(0.0, 0.0, base_z) + base_rot * origin_base;
             for z in 0..RAY_ZONES {
                 let i = g * RAY_ZONES + z;
-                out[i] = ground_range(origin, mat_vec(base_rot, self.dirs_base[i]), range_m);
+                out[i] = ground_range(origin, base_rot * self.dirs_base[i], range_m);
             }
         }
         out
@@ -480,11 +487,11 @@ impl RayGeometry {
 
 /// Distance along unit `dir` from `origin` to the plane z = 0, if within
 /// `range_m` and in front of the sensor; infinity otherwise.
-pub fn ground_range(origin: Vec3, dir: Vec3, range_m: f32) -> f32 {
-    if origin[2] <= 0.0 || dir[2] >= -1e-6 {
+pub fn ground_range(origin: Vector3<f32>, dir: Vector3<f32>, range_m: f32) -> f32 {
+    if origin.z <= 0.0 || dir.z >= -1e-6 {
         return f32::INFINITY;
     }
-    let t = -origin[2] / dir[2];
+    let t = -origin.z / dir.z;
     if t <= range_m {
         t
     } else {
@@ -554,7 +561,7 @@ impl RaySensor {
         dt: f32,
         rng: &mut NavRng,
         base_z: f32,
-        base_rot: &Mat3,
+        base_rot: &Rotation3<f32>,
         cast: impl FnOnce(&mut RayFrame),
     ) -> (&RayFrame, bool) {
         let (_, fresh) = self.observe(dt, rng, cast);
@@ -596,24 +603,24 @@ impl RaySensor {
 /// Distance along `dir` from `origin` to the first box hit within `range_m`,
 /// or infinity. Boxes stand on z = 0 and rise to their height; the floor
 /// itself is never hit. An origin inside a box reads 0.
-pub fn cast_one(origin: Vec3, dir: Vec3, boxes: &[BoxObstacle], range_m: f32) -> f32 {
-    let n = norm(dir);
+pub fn cast_one(origin: Vector3<f32>, dir: Vector3<f32>, boxes: &[BoxObstacle], range_m: f32) -> f32 {
+    let n = dir.norm();
     if n.is_nan() || n <= 0.0 {
         return f32::INFINITY;
     }
-    let dir = [dir[0] / n, dir[1] / n, dir[2] / n];
+    let dir = dir / n;
     boxes.iter().filter_map(|b| ray_box(origin, dir, b, range_m)).fold(f32::INFINITY, f32::min)
 }
 
 /// [`cast_one`] for many directions from one origin (one sensor group).
-pub fn cast_boxes(origin: Vec3, dirs_world: &[Vec3], boxes: &[BoxObstacle], range_m: f32) -> Vec<f32> {
+pub fn cast_boxes(origin: Vector3<f32>, dirs_world: &[Vector3<f32>], boxes: &[BoxObstacle], range_m: f32) -> Vec<f32> {
     dirs_world.iter().map(|d| cast_one(origin, *d, boxes, range_m)).collect()
 }
 
 /// [`cast_boxes`] into a caller's buffer, which must match `dirs_world`.
 pub fn cast_boxes_into(
-    origin: Vec3,
-    dirs_world: &[Vec3],
+    origin: Vector3<f32>,
+    dirs_world: &[Vector3<f32>],
     boxes: &[BoxObstacle],
     range_m: f32,
     out: &mut [f32],
@@ -633,15 +640,16 @@ pub fn cast_boxes_into(
 }
 
 /// Slab test of a unit ray against one oriented box, in the box's frame.
-fn ray_box(origin: Vec3, dir: Vec3, b: &BoxObstacle, range_m: f32) -> Option<f32> {
+fn ray_box(origin: Vector3<f32>, dir: Vector3<f32>, b: &BoxObstacle, range_m: f32) -> Option<f32> {
     if b.height.is_nan() || b.height <= 0.0 {
         return None;
     }
+    // Into the box's frame (centred on its footprint, axes along its sides):
+    // the inverse yaw written out, one sin_cos per box instead of a matrix.
     let (s, c) = b.yaw.sin_cos();
-    let dx = origin[0] - b.center[0];
-    let dy = origin[1] - b.center[1];
-    let o = [c * dx + s * dy, -s * dx + c * dy, origin[2]];
-    let d = [c * dir[0] + s * dir[1], -s * dir[0] + c * dir[1], dir[2]];
+    let into_box = |v: Vector3<f32>| Vector3::new(c * v.x + s * v.y, -s * v.x + c * v.y, v.z);
+    let o = into_box(origin - Vector3::new(b.center[0], b.center[1], 0.0));
+    let d = into_box(dir);
     let lo = [-b.half_extents[0], -b.half_extents[1], 0.0];
     let hi = [b.half_extents[0], b.half_extents[1], b.height];
     let (mut t_near, mut t_far) = (0.0f32, range_m);
@@ -667,47 +675,16 @@ fn ray_box(origin: Vec3, dir: Vec3, b: &BoxObstacle, range_m: f32) -> Option<f32
     Some(t_near)
 }
 
-/// Rotation about z by `a` rad.
-pub fn rot_z(a: f32) -> Mat3 {
-    let (s, c) = a.sin_cos();
-    [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+/// A row-major `[f64; 9]` rotation (MuJoCo's `xmat`), body -> world, in
+/// f32: the MuJoCo boundary converts once per reading.
+pub fn rotation_from_row_major(r: &[f64; 9]) -> Rotation3<f32> {
+    Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(&r.map(|v| v as f32)))
 }
 
-/// Rotation about y by `a` rad (positive tips +x toward -z).
-pub fn rot_y(a: f32) -> Mat3 {
-    let (s, c) = a.sin_cos();
-    [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
-}
-
-/// A row-major `[f64; 9]` rotation (MuJoCo's `xmat`) as a [`Mat3`].
-pub fn mat3_from_row_major(r: &[f64; 9]) -> Mat3 {
-    [0, 1, 2].map(|row| [0, 1, 2].map(|col| r[3 * row + col] as f32))
-}
-
-/// The rotation of a unit quaternion (w, x, y, z), body -> world.
-pub fn mat3_from_quat_wxyz(q: [f64; 4]) -> Mat3 {
+/// The rotation of a quaternion (w, x, y, z; normalised here), body -> world.
+pub fn rotation_from_quat_wxyz(q: [f64; 4]) -> Rotation3<f32> {
     let [w, x, y, z] = q.map(|v| v as f32);
-    [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ]
-}
-
-pub fn mat_vec(m: &Mat3, v: Vec3) -> Vec3 {
-    [0, 1, 2].map(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
-}
-
-pub fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
-    [0, 1, 2].map(|r| [0, 1, 2].map(|c| a[r][0] * b[0][c] + a[r][1] * b[1][c] + a[r][2] * b[2][c]))
-}
-
-fn add(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-fn norm(v: Vec3) -> f32 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+    UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).to_rotation_matrix()
 }
 
 #[cfg(test)]
@@ -726,7 +703,7 @@ mod tests {
         let dirs = g.zone_directions();
         assert_eq!(dirs.len(), 64);
         for d in &dirs {
-            assert!(close(norm(*d), 1.0, 1e-5));
+            assert!(close(d.norm(), 1.0, 1e-5));
             assert!(d[0] > 0.0, "every zone looks forward");
         }
         let top_left = dirs[g.zone_index(0, 0)];
@@ -781,10 +758,7 @@ mod tests {
         let geo = RayGeometry::new(&RaycastGrid::default(), &RayMounts::default());
         assert_eq!(geo.dirs_base.len(), 192);
         let mean = |g: usize| {
-            let s = geo.dirs_base[g * 64..(g + 1) * 64]
-                .iter()
-                .fold([0.0f32; 3], |a, d| [a[0] + d[0], a[1] + d[1], a[2] + d[2]]);
-            s.map(|v| v / 64.0)
+            geo.dirs_base[g * 64..(g + 1) * 64].iter().sum::<Vector3<f32>>() / 64.0
         };
         let (f, l, r) = (mean(FRONT), mean(LEFT), mean(RIGHT));
         assert!(f[0] > 0.9 && f[1].abs() < 1e-5, "{f:?}");
@@ -799,18 +773,18 @@ mod tests {
     fn quaternion_and_row_major_rotations_agree() {
         // 90 deg about z: body x points along world y.
         let h = std::f64::consts::FRAC_PI_4;
-        let q = mat3_from_quat_wxyz([h.cos(), 0.0, 0.0, h.sin()]);
-        let r = mat3_from_row_major(&[0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
-        for (a, b) in q.iter().flatten().zip(r.iter().flatten()) {
+        let q = rotation_from_quat_wxyz([h.cos(), 0.0, 0.0, h.sin()]);
+        let r = rotation_from_row_major(&[0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        for (a, b) in q.matrix().iter().zip(r.matrix().iter()) {
             assert!(close(*a, *b, 1e-6), "{q:?} vs {r:?}");
         }
-        assert_eq!(mat_vec(&r, [1.0, 0.0, 0.0]), [0.0, 1.0, 0.0]);
+        assert_eq!(r * Vector3::x(), Vector3::y());
     }
 
     #[test]
     fn positive_pitch_tilts_down() {
         let m = SensorMount { pitch_deg: 10.0, ..SensorMount::default() };
-        let fwd = mat_vec(&m.rotation(), [1.0, 0.0, 0.0]);
+        let fwd = m.rotation() * Vector3::x();
         assert!(fwd[2] < 0.0 && close(fwd[2], -(10f32.to_radians().sin()), 1e-6));
     }
 
@@ -890,19 +864,19 @@ mod tests {
     fn cast_hits_a_wall_at_the_expected_distance() {
         let wall = BoxObstacle::aabb([3.0, 0.0], [0.1, 2.0], 1.5);
         // Face at x = 2.9; origin at x = 0, height 1 m.
-        let d = cast_one([0.0, 0.0, 1.0], [1.0, 0.0, 0.0], &[wall], 4.0);
+        let d = cast_one(Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 0.0), &[wall], 4.0);
         assert!(close(d, 2.9, 1e-5), "{d}");
         // Oblique ray 30 deg to the left reaches the face at 2.9 / cos 30.
         let a = 30f32.to_radians();
-        let d = cast_one([0.0, 0.0, 1.0], [a.cos(), a.sin(), 0.0], &[wall], 4.0);
+        let d = cast_one(Vector3::new(0.0, 0.0, 1.0), Vector3::new(a.cos(), a.sin(), 0.0), &[wall], 4.0);
         assert!(close(d, 2.9 / a.cos(), 1e-4), "{d}");
         // Over the top: the wall is 1.5 m high, the ray climbs past it.
-        let up = [1.0, 0.0, 0.5];
-        assert!(cast_one([0.0, 0.0, 1.0], up, &[wall], 4.0).is_infinite());
+        let up = Vector3::new(1.0, 0.0, 0.5);
+        assert!(cast_one(Vector3::new(0.0, 0.0, 1.0), up, &[wall], 4.0).is_infinite());
         // Beyond range.
-        assert!(cast_one([-2.0, 0.0, 1.0], [1.0, 0.0, 0.0], &[wall], 4.0).is_infinite());
+        assert!(cast_one(Vector3::new(-2.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 0.0), &[wall], 4.0).is_infinite());
         // Pointing away.
-        assert!(cast_one([0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], &[wall], 4.0).is_infinite());
+        assert!(cast_one(Vector3::new(0.0, 0.0, 1.0), Vector3::new(-1.0, 0.0, 0.0), &[wall], 4.0).is_infinite());
     }
 
     #[test]
@@ -910,10 +884,10 @@ mod tests {
         let near = BoxObstacle::aabb([2.0, 0.0], [0.2, 0.2], 0.5);
         let far = BoxObstacle::aabb([3.0, 0.0], [0.2, 0.2], 2.0);
         // A downward ray that misses the low box hits neither box nor floor.
-        assert!(cast_one([0.0, 0.0, 1.0], [1.0, 0.0, -1.0], &[near, far], 4.0).is_infinite());
-        let d = cast_one([0.0, 0.0, 0.3], [1.0, 0.0, 0.0], &[far, near], 4.0);
+        assert!(cast_one(Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, -1.0), &[near, far], 4.0).is_infinite());
+        let d = cast_one(Vector3::new(0.0, 0.0, 0.3), Vector3::new(1.0, 0.0, 0.0), &[far, near], 4.0);
         assert!(close(d, 1.8, 1e-5), "{d}");
-        let d = cast_one([2.0, 0.0, 0.3], [1.0, 0.0, 0.0], &[near], 4.0);
+        let d = cast_one(Vector3::new(2.0, 0.0, 0.3), Vector3::new(1.0, 0.0, 0.0), &[near], 4.0);
         assert_eq!(d, 0.0, "origin inside a box");
     }
 
@@ -922,16 +896,16 @@ mod tests {
         // A 45-deg rotated square: its corner points at the origin.
         let h = 0.5f32;
         let b = BoxObstacle { center: [2.0, 0.0], half_extents: [h, h], yaw: 45f32.to_radians(), height: 1.0 };
-        let d = cast_one([0.0, 0.0, 0.5], [1.0, 0.0, 0.0], &[b], 4.0);
+        let d = cast_one(Vector3::new(0.0, 0.0, 0.5), Vector3::new(1.0, 0.0, 0.0), &[b], 4.0);
         assert!(close(d, 2.0 - h * 2f32.sqrt(), 1e-5), "{d}");
     }
 
     #[test]
     fn cast_into_checks_lengths() {
         let mut out = [0.0; 2];
-        let e = cast_boxes_into([0.0; 3], &[[1.0, 0.0, 0.0]], &[], 4.0, &mut out).unwrap_err();
+        let e = cast_boxes_into(Vector3::zeros(), &[Vector3::x()], &[], 4.0, &mut out).unwrap_err();
         assert!(e.to_string().contains("`out` has 2 entries, expected 1"), "{e}");
-        let v = cast_boxes([0.0; 3], &[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[], 4.0);
+        let v = cast_boxes(Vector3::zeros(), &[Vector3::x(), Vector3::y()], &[], 4.0);
         assert!(v.iter().all(|d| d.is_infinite()));
     }
 
@@ -945,8 +919,8 @@ mod tests {
                                                  yaw in -3.0f32..3.0, az in -std::f32::consts::PI..std::f32::consts::PI) {
             let b = BoxObstacle { center: [cx, cy], half_extents: [hx, hy], yaw, height: 1.0 };
             prop_assume!(b.signed_distance([0.0, 0.0]) > 0.01);
-            let dir = [az.cos(), az.sin(), 0.0];
-            let d = cast_one([0.0, 0.0, 0.5], dir, &[b], 10.0);
+            let dir = Vector3::new(az.cos(), az.sin(), 0.0);
+            let d = cast_one(Vector3::new(0.0, 0.0, 0.5), dir, &[b], 10.0);
             if d.is_finite() {
                 let hit = [dir[0] * d, dir[1] * d];
                 prop_assert!(b.signed_distance(hit).abs() < 1e-3);

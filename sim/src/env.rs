@@ -272,7 +272,7 @@ impl G1Env {
         self.start_episode(layout.clone(), route_length)?;
         let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
         let (boxes, geoms) = (&self.layout.obstacles, &self.pool.geoms);
-        let (base_z, rot) = (state.base_pos[2] as f32, lpnav_nav::raygrid::mat3_from_row_major(&state.base_rot));
+        let (base_z, rot) = (state.base_pos[2] as f32, lpnav_nav::raygrid::rotation_from_row_major(&state.base_rot));
         self.sensor.observe_posed(0.0, &mut self.rng, base_z, &rot, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
         self.update_command(None);
         Ok(())
@@ -499,7 +499,7 @@ impl G1Env {
             None => {
                 let (model, data, state, caster) = (&self.model, &self.data, &self.state, &self.caster);
                 let (boxes, geoms) = (&self.layout.obstacles, &self.pool.geoms);
-                let (base_z, rot) = (state.base_pos[2] as f32, lpnav_nav::raygrid::mat3_from_row_major(&state.base_rot));
+                let (base_z, rot) = (state.base_pos[2] as f32, lpnav_nav::raygrid::rotation_from_row_major(&state.base_rot));
                 self.sensor.observe_posed(dt, &mut self.rng, base_z, &rot, |out| caster.cast(model, data, state.base_pos, &state.base_rot, boxes, geoms, out));
                 self.update_command(None);
             }

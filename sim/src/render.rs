@@ -54,8 +54,8 @@ pub fn draw_scene(layout: &LayoutSpec, overlay: &SceneOverlay, width: u32) -> Ca
         let (s, c) = pose.yaw.sin_cos();
         p.arrow([pose.x, pose.y], [pose.x + 0.6 * c, pose.y + 0.6 * s], 2.0, 8.0, Rgba::BLUE);
         if let Some((geo, base_z, frame, range)) = overlay.rays {
-            let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
-            let (origins, dirs) = geo.world_rays([pose.x, pose.y, base_z], &rot);
+            let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), pose.yaw);
+            let (origins, dirs) = geo.world_rays(nalgebra::Vector3::new(pose.x, pose.y, base_z), &rot);
             for (i, d) in dirs.iter().enumerate() {
                 let rho = frame[i];
                 if rho < 1.0 {

@@ -2,29 +2,29 @@
 use crate::robot::G1;
 use crate::scene::OBSTACLE_GROUP;
 use lpnav_mujoco::{Data, Model};
+use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
+
+/// MuJoCo's row-major `xmat` (body -> world) as a rotation: the MuJoCo
+/// boundary converts once, the geometry after it is nalgebra's.
+pub fn rotation_of(r: &[f64; 9]) -> Rotation3<f64> {
+    Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(r))
+}
 
 /// Rotates world vector `v` into the frame of rotation matrix `r` (row-major).
 pub fn world_to_body(r: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
-    [
-        r[0] * v[0] + r[3] * v[1] + r[6] * v[2],
-        r[1] * v[0] + r[4] * v[1] + r[7] * v[2],
-        r[2] * v[0] + r[5] * v[1] + r[8] * v[2],
-    ]
+    rotation_of(r).inverse_transform_vector(&Vector3::from(v)).into()
 }
 
 /// Rotates body vector `v` into the world frame.
 pub fn body_to_world(r: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
-    [
-        r[0] * v[0] + r[1] * v[1] + r[2] * v[2],
-        r[3] * v[0] + r[4] * v[1] + r[5] * v[2],
-        r[6] * v[0] + r[7] * v[1] + r[8] * v[2],
-    ]
+    (rotation_of(r) * Vector3::from(v)).into()
 }
 
-/// Yaw of a (w, x, y, z) quaternion.
+/// Yaw of a (w, x, y, z) quaternion (normalised here): the z angle of its
+/// z-y-x Euler decomposition.
 pub fn yaw_of(q: [f64; 4]) -> f64 {
     let [w, x, y, z] = q;
-    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).euler_angles().2
 }
 
 /// The robot's state after a policy step.

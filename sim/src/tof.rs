@@ -7,16 +7,17 @@
 //! on just the boxes within range: the same distances `mj_ray` returns for
 //! the obstacle group, without testing all 44 geoms of the model per ray.
 use crate::scene::OBSTACLE_GROUP;
-use crate::state::body_to_world;
+use crate::state::rotation_of;
 use lpnav_mujoco::{Data, Model, NGROUP};
 use lpnav_proto::layout::BoxObstacle;
+use nalgebra::Vector3;
 
 /// One mounted 8x8 group: origin and ray directions in the base frame.
 #[derive(Debug, Clone)]
 pub struct MountedGrid {
-    pub origin_base: [f64; 3],
+    pub origin_base: Vector3<f64>,
     /// 64 unit directions in the base frame, row-major.
-    pub dirs_base: Vec<[f64; 3]>,
+    pub dirs_base: Vec<Vector3<f64>>,
 }
 
 /// Casts every zone of every group against the obstacle geom group.
@@ -48,8 +49,8 @@ impl TofCaster {
         let zones = geometry.dirs_base.len() / geometry.origins_base.len().max(1);
         let grids = (0..geometry.origins_base.len())
             .map(|g| MountedGrid {
-                origin_base: geometry.origins_base[g].map(f64::from),
-                dirs_base: geometry.dirs_base[zones * g..zones * (g + 1)].iter().map(|d| d.map(f64::from)).collect(),
+                origin_base: geometry.origins_base[g].cast::<f64>(),
+                dirs_base: geometry.dirs_base[zones * g..zones * (g + 1)].iter().map(|d| d.cast::<f64>()).collect(),
             })
             .collect();
         Self::new(grids, range_m as f64)
@@ -77,9 +78,9 @@ impl TofCaster {
     ) {
         let mut k = 0;
         let mut near: Vec<usize> = Vec::with_capacity(obstacles.len());
+        let (rot, base) = (rotation_of(base_rot), Vector3::from(base_pos));
         for g in &self.grids {
-            let o = body_to_world(base_rot, g.origin_base);
-            let origin = [base_pos[0] + o[0], base_pos[1] + o[1], base_pos[2] + o[2]];
+            let origin: [f64; 3] = (base + rot * g.origin_base).into();
             let reach = self.range as f32 + 0.01;
             near.clear();
             near.extend(
@@ -90,7 +91,7 @@ impl TofCaster {
                     .map(|(_, &geom)| geom),
             );
             for d in &g.dirs_base {
-                let w = body_to_world(base_rot, *d);
+                let w: [f64; 3] = (rot * d).into();
                 let mut hit = near.iter().filter_map(|&geom| data.ray_geom(model, geom, origin, w)).fold(f64::INFINITY, f64::min);
                 if self.floor && origin[2] > 0.0 && w[2] < -1e-9 {
                     hit = hit.min(-origin[2] / w[2]);
@@ -105,11 +106,11 @@ impl TofCaster {
     /// reference the fast path is tested against.
     pub fn cast_reference(&self, model: &Model, data: &Data, base_pos: [f64; 3], base_rot: &[f64; 9], out: &mut [f32]) {
         let mut k = 0;
+        let (rot, base) = (rotation_of(base_rot), Vector3::from(base_pos));
         for g in &self.grids {
-            let o = body_to_world(base_rot, g.origin_base);
-            let origin = [base_pos[0] + o[0], base_pos[1] + o[1], base_pos[2] + o[2]];
+            let origin: [f64; 3] = (base + rot * g.origin_base).into();
             for d in &g.dirs_base {
-                let w = body_to_world(base_rot, *d);
+                let w: [f64; 3] = (rot * d).into();
                 out[k] = match data.ray(model, origin, w, Some(&self.mask), true, -1) {
                     Some(hit) if hit.dist <= self.range => hit.dist as f32,
                     _ => f32::INFINITY,

@@ -50,10 +50,7 @@ fn front_rays_hit_a_known_wall_where_geometry_says() {
         let d = geo.dirs_base[z];
         let o = geo.origins_base[0];
         // Base frame -> world with the pelvis rotation (row-major).
-        let w = |v: [f32; 3]| {
-            let r = rot.map(|x| x as f32);
-            [r[0] * v[0] + r[1] * v[1] + r[2] * v[2], r[3] * v[0] + r[4] * v[1] + r[5] * v[2], r[6] * v[0] + r[7] * v[1] + r[8] * v[2]]
-        };
+        let w = |v| lpnav_nav::raygrid::rotation_from_row_major(&rot) * v;
         let (dw, ow) = (w(d), w(o));
         let origin_x = s.base_pos[0] as f32 + ow[0];
         let origin_z = s.base_pos[2] as f32 + ow[2];
@@ -84,10 +81,9 @@ fn mujoco_rays_agree_with_the_analytic_box_caster() {
         env.step(&[0.0; 29]).unwrap();
         let geo = RayGeometry::new(&cfg.nav.sensors.grid, &cfg.nav.sensors.mounts);
         let s = env.state();
-        let r = s.base_rot.map(|x| x as f32);
-        let rot = [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]];
+        let rot = lpnav_nav::raygrid::rotation_from_row_major(&s.base_rot);
         let mut analytic = [0f32; 192];
-        geo.cast_frame(s.base_pos.map(|x| x as f32), &rot, &env.layout().obstacles, cfg.nav.sensors.grid.range_m, cfg.nav.sensors.floor.returns, &mut analytic);
+        geo.cast_frame(nalgebra::Vector3::from(s.base_pos).cast::<f32>(), &rot, &env.layout().obstacles, cfg.nav.sensors.grid.range_m, cfg.nav.sensors.floor.returns, &mut analytic);
         let range = cfg.nav.sensors.grid.range_m;
         let mut hits = 0;
         for i in 0..192 {

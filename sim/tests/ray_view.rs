@@ -5,7 +5,8 @@
 //! stays an obstacle, and no zone of the configured mounts sees the robot's
 //! own body.
 use lpnav_mujoco::{Data, Model, NGROUP};
-use lpnav_nav::raygrid::{mat3_from_row_major as mat3, obstacle_frame, RayFrame, RayGeometry};
+use lpnav_nav::raygrid::{obstacle_frame, rotation_from_row_major as rotation, RayFrame, RayGeometry};
+use nalgebra::Vector3;
 use lpnav_nav::safety::SafetyFilter;
 use lpnav_proto::layout::BoxObstacle;
 use lpnav_proto::messages::Command;
@@ -62,7 +63,7 @@ fn standing_and_pitched_the_rays_see_the_floor_and_the_filter_does_not_brake_for
         let bottom_front = rays[7 * 8 + 3] * range;
         assert!(bottom_front > 1.5 && bottom_front < 3.1, "pitch {pitch}: bottom front row at {bottom_front} m");
         // The obstacle view drops all of it: the filter lets the command through.
-        let floor_m = geometry.floor_ranges(pos[2] as f32, &mat3(&rot), range);
+        let floor_m = geometry.floor_ranges(pos[2] as f32, &rotation(&rot), range);
         let obstacles = obstacle_frame(&rays, &floor_m, &sensors.grid, sensors.floor.tolerance_fraction);
         assert!(obstacles.iter().all(|&r| r == 1.0), "pitch {pitch}: floor left in the obstacle view");
         let (cmd, state) = filter.filter(walk, &obstacles);
@@ -84,14 +85,14 @@ fn a_low_box_ahead_stays_an_obstacle_in_the_floor_free_view() {
     let filter = SafetyFilter::new(cfg.nav.safety.clone(), &sensors.grid).unwrap();
     for pitch in PITCHES_DEG {
         let (_, data, g1) = posed(pitch);
-        let (pos, rot) = (data.xpos(g1.pelvis), mat3(&data.xmat(g1.pelvis)));
-        let base = [pos[0] as f32, pos[1] as f32, pos[2] as f32];
+        let (pos, rot) = (data.xpos(g1.pelvis), rotation(&data.xmat(g1.pelvis)));
+        let base = Vector3::new(pos[0], pos[1], pos[2]).cast::<f32>();
         // An 0.8 m box (the indoor layouts' low obstacles) 1.2 m ahead of the pelvis.
-        let low_box = BoxObstacle::aabb([base[0] + 1.2 + 0.25, base[1]], [0.25, 1.0], 0.8);
+        let low_box = BoxObstacle::aabb([base.x + 1.2 + 0.25, base.y], [0.25, 1.0], 0.8);
         let mut metres: RayFrame = [f32::INFINITY; 192];
         geometry.cast_frame(base, &rot, &[low_box], range, true, &mut metres);
         let rays: RayFrame = metres.map(|d| sensors.grid.normalise(d));
-        let floor_m = geometry.floor_ranges(base[2], &rot, range);
+        let floor_m = geometry.floor_ranges(base.z, &rot, range);
         let obstacles = obstacle_frame(&rays, &floor_m, &sensors.grid, sensors.floor.tolerance_fraction);
         let front = &obstacles[..64];
         let nearest = front.iter().copied().fold(1.0f32, f32::min) * range;
@@ -112,16 +113,13 @@ fn no_zone_of_the_configured_mounts_sees_the_robot_itself() {
     robot_groups[4] = true;
     for pitch in PITCHES_DEG {
         let (model, data, g1) = posed(pitch);
-        let (p, r) = (data.xpos(g1.pelvis), data.xmat(g1.pelvis));
-        let to_world = |v: [f32; 3]| {
-            let v = v.map(f64::from);
-            [r[0] * v[0] + r[1] * v[1] + r[2] * v[2], r[3] * v[0] + r[4] * v[1] + r[5] * v[2], r[6] * v[0] + r[7] * v[1] + r[8] * v[2]]
-        };
+        let (p, r) = (Vector3::from(data.xpos(g1.pelvis)), nalgebra::Matrix3::from_row_slice(&data.xmat(g1.pelvis)));
+        // In f64, as mj_ray takes them.
+        let to_world = |v: &Vector3<f32>| r * v.cast::<f64>();
         for (g, origin_base) in geometry.origins_base.iter().enumerate() {
-            let o = to_world(*origin_base);
-            let origin = [p[0] + o[0], p[1] + o[1], p[2] + o[2]];
+            let origin: [f64; 3] = (p + to_world(origin_base)).into();
             for z in 0..64 {
-                let dir = to_world(geometry.dirs_base[64 * g + z]);
+                let dir: [f64; 3] = to_world(&geometry.dirs_base[64 * g + z]).into();
                 let hit = data.ray(&model, origin, dir, Some(&robot_groups), false, -1);
                 if let Some(hit) = hit.filter(|h| h.dist <= f64::from(sensors.grid.range_m)) {
                     let body = model.geom_bodyid()[hit.geom] as usize;

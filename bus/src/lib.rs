@@ -86,6 +86,26 @@ pub struct Bus {
     large_messages: Arc<LargeMessagePool>,
 }
 
+/// How long [`Bus::close`] waits for Zenoh to close the session.
+pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// A close that did not finish in time (`None`, or Zenoh's own timeout) is
+/// a warning (the session's peers notice its lease expire); any other close
+/// failure is an error.
+fn close_outcome(result: Option<zenoh::Result<()>>) -> Result<(), BusError> {
+    match result {
+        Some(Ok(())) => Ok(()),
+        Some(Err(e)) if !e.to_string().contains("timed out") => Err(BusError::Close { reason: e.to_string() }),
+        _ => {
+            eprintln!(
+                "lpnav-bus: closing the Zenoh session took over {} s; leaving it to its peers' lease timeout",
+                CLOSE_TIMEOUT.as_secs_f32()
+            );
+            Ok(())
+        }
+    }
+}
+
 impl Bus {
     /// Opens the session, blocking until Zenoh has started (listeners bound;
     /// connections to peers that are not up yet continue in the background).
@@ -242,11 +262,27 @@ impl Bus {
     }
 
     /// Closes the session: tokens are withdrawn, subscriptions end.
+    ///
+    /// Zenoh's own close can wait out its whole timeout (10 s) on a session
+    /// that is connected to a busy hub peer, and then fails: a Ctrl-C on
+    /// `lpnav telemetry` took 12 s and exited with an error (issue 15). The
+    /// close is bounded by [`CLOSE_TIMEOUT`]; past it, the session is given
+    /// up with a warning rather than an error, since the process is ending
+    /// and its peers drop it when its lease expires.
     pub fn close(self) -> Result<(), BusError> {
-        self.session.close().wait().map_err(|e| BusError::Close { reason: e.to_string() })
+        // Zenoh's own close timeout is not public API: close on a thread and
+        // stop waiting for it after CLOSE_TIMEOUT.
+        let (done, outcome) = std::sync::mpsc::channel();
+        let session = self.session.clone();
+        std::thread::spawn(move || {
+            let _ = done.send(session.close().wait());
+        });
+        close_outcome(outcome.recv_timeout(CLOSE_TIMEOUT).ok())
     }
 
+    /// [`close`](Self::close) for async code, bounded by Zenoh's own 10 s
+    /// close timeout (a timeout is a warning here too).
     pub async fn close_async(self) -> Result<(), BusError> {
-        self.session.close().await.map_err(|e| BusError::Close { reason: e.to_string() })
+        close_outcome(Some(self.session.close().await))
     }
 }

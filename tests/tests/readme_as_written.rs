@@ -141,11 +141,20 @@ fn train_telemetry_deploy_goal_record_as_the_readme_writes_them() {
         assert_eq!(contents.schemas[&topic], schema);
     }
     // The robot had the streamed goal (6 m ahead, 0.5 m left when it came
-    // in) and kept it fresh (no stale-command stop) while the stream ran.
+    // in, which is before the recorder joined: the goal arrives within the
+    // robot's first steps, near its spawn pose) and kept it fresh (no
+    // stale-command stop) while the stream ran. The goal is placed in the
+    // world once; the body-frame offset changes as the robot moves.
     let has_goal = |t: &Telemetry| t.goal_body[0].hypot(t.goal_body[1]) > 1.0;
     let since = recorded.iter().position(|(_, t)| has_goal(t)).unwrap_or_else(|| panic!("no recorded message carries a goal: {logs}"));
-    let g = recorded[since].1.goal_body;
-    assert!((g[0] - 6.0).hypot(g[1] - 0.5) < 1.5, "the goal as the robot saw it: {g:?}");
+    let layout: lpnav_proto::layout::LayoutSpec =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("runs/deploy/layout.json")).expect("layout.json"))
+            .expect("layout.json parses");
+    let spawn = layout.spawn;
+    let (s, c) = spawn.yaw.sin_cos();
+    let want = [spawn.x + c * 6.0 - s * 0.5, spawn.y + s * 6.0 + c * 0.5];
+    let g = recorded[since].1.goal_world;
+    assert!((g[0] - want[0]).hypot(g[1] - want[1]) < 1.0, "the goal in the world: {g:?}, 6,0.5 from the spawn {spawn:?} is {want:?}");
     let after = &recorded[since..];
     let with_goal = after.iter().filter(|(_, t)| has_goal(t) && !t.mode.starts_with("stopped")).count();
     assert!(with_goal as f64 >= 0.95 * after.len() as f64, "{with_goal} of {} messages had a fresh goal", after.len());

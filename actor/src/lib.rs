@@ -80,6 +80,20 @@ pub fn required_weights_version(base: u64, published: u64, lag: u64) -> Option<u
     published.checked_sub(lag).filter(|&ahead| ahead > 0).map(|ahead| base.saturating_add(ahead))
 }
 
+/// The count base given the newest known `version`: when the learner has
+/// trained more versions than this actor published chunks since `base`
+/// (other actors' chunks, or chunks lost while this actor's link was
+/// down), none of its chunks is in flight any more, and the count moves up
+/// so that the next wait asks for weights newer than the current ones
+/// rather than for versions the learner passed long ago.
+pub fn rebased_count(base: u64, published: u64, version: u64) -> u64 {
+    if version > base.saturating_add(published) {
+        version - published
+    } else {
+        base
+    }
+}
+
 impl Default for ActorConfig {
     fn default() -> Self {
         Self {
@@ -278,6 +292,7 @@ pub fn run_actor(
         // Newest weights first: drain the queue, keep the last valid one.
         // In on-policy mode, block for the version trained on the chunk
         // `policy_lag + 1` back.
+        count_base = rebased_count(count_base, published_since_base, summary.weights_version);
         let required =
             required_weights_version(count_base, published_since_base, cfg.policy_lag).filter(|_| cfg.wait_for_weights);
         let wait_until = required.map(|_| Instant::now() + Duration::from_secs_f32(cfg.weights_wait_s));
@@ -418,7 +433,7 @@ fn toml_of(env: &EnvConfig, actor: &ActorConfig) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::required_weights_version;
+    use super::{rebased_count, required_weights_version};
 
     #[test]
     fn on_policy_waits_for_the_weights_of_the_last_chunk_and_lag_one_for_the_one_before() {
@@ -434,5 +449,18 @@ mod tests {
         assert_eq!(required_weights_version(3, 3, 1), Some(5));
         assert_eq!(required_weights_version(u64::MAX, 2, 0), Some(u64::MAX));
         assert_eq!(required_weights_version(1, 2, u64::MAX), None);
+    }
+
+    #[test]
+    fn the_count_moves_up_when_the_learner_got_ahead_of_this_actors_chunks() {
+        // Two chunks since v3, the learner at v4: one of them is in flight.
+        assert_eq!(rebased_count(3, 2, 4), 3);
+        // The learner at v10 (other actors trained it, ours were lost): none
+        // is in flight; with lag 0 the next chunk then waits for v11.
+        let base = rebased_count(3, 2, 10);
+        assert_eq!(base, 8);
+        assert_eq!(required_weights_version(base, 2, 0), Some(10));
+        assert_eq!(required_weights_version(base, 3, 0), Some(11));
+        assert_eq!(rebased_count(u64::MAX - 1, 5, u64::MAX), u64::MAX - 1);
     }
 }

@@ -86,6 +86,13 @@ pub struct Bus {
     large_messages: Arc<LargeMessagePool>,
 }
 
+/// Zenoh's own log on stderr when `RUST_LOG` asks for it (e.g.
+/// `RUST_LOG=zenoh=info` to see sessions open, close and reconnect);
+/// nothing otherwise.
+pub fn init_zenoh_log_from_env() {
+    zenoh::try_init_log_from_env();
+}
+
 /// How long [`Bus::close`] waits for Zenoh to close the session.
 pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
 

@@ -91,21 +91,25 @@ impl RunDir {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
             Err(e) => return Err(e),
         };
-        let mut kept = String::with_capacity(text.len());
+        // Raw records (any columns): the header, and rows whose first field
+        // is an iteration not past the checkpoint; a row whose first field
+        // does not parse is kept as it was.
+        let mut reader = csv::ReaderBuilder::new().has_headers(false).flexible(true).from_reader(text.as_bytes());
+        let mut writer = csv::WriterBuilder::new().flexible(true).from_writer(Vec::with_capacity(text.len()));
         let mut dropped = 0;
-        for (i, line) in text.lines().enumerate() {
-            // The header, and rows whose first field is an iteration not past
-            // the checkpoint; a row that does not parse is kept as it was.
-            let past = i > 0 && line.split(',').next().and_then(|v| v.trim().parse::<f64>().ok()).is_some_and(|it| it > iteration as f64);
+        for (i, record) in reader.records().enumerate() {
+            let record = record.map_err(std::io::Error::other)?;
+            let past = i > 0
+                && record.get(0).and_then(|v| v.trim().parse::<f64>().ok()).is_some_and(|it| it > iteration as f64);
             if past {
                 dropped += 1;
             } else {
-                kept.push_str(line);
-                kept.push('\n');
+                writer.write_record(&record).map_err(std::io::Error::other)?;
             }
         }
         if dropped > 0 {
-            Self::write_atomic(&path, &kept)?;
+            let kept = writer.into_inner().map_err(|e| std::io::Error::other(e.to_string()))?;
+            Self::write_atomic(&path, &String::from_utf8_lossy(&kept))?;
         }
         Ok(dropped)
     }

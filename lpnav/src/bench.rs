@@ -13,8 +13,9 @@ use std::time::Instant;
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// What to benchmark: `sim` (raw MuJoCo vs the training model),
-    /// `deploy` (control-loop step time and telemetry latency) or `e2e`
-    /// (training env-steps/s with 1 and 2 actor processes).
+    /// `deploy` (control-loop step time and telemetry latency), `e2e`
+    /// (training env-steps/s with 1 and 2 actor processes) or `chaos`
+    /// (training through zenohd while actors and the router are killed).
     what: String,
     /// Simulated seconds per measurement (`sim`, `deploy`).
     #[arg(long, default_value_t = 10.0)]
@@ -28,6 +29,15 @@ pub struct BenchArgs {
     /// Untimed leading iterations of each `e2e` run.
     #[arg(long, default_value_t = 3)]
     warmup: usize,
+    /// Wall seconds of the `chaos` run.
+    #[arg(long, default_value_t = 300.0)]
+    chaos_seconds: f64,
+    /// Seconds between actor kills in the `chaos` run.
+    #[arg(long, default_value_t = 30.0)]
+    kill_every: f64,
+    /// The router of the `chaos` run (scripts/setup.sh installs it).
+    #[arg(long, default_value = ".deps/zenohd/bin/zenohd")]
+    zenohd: std::path::PathBuf,
 }
 
 struct Row {
@@ -87,13 +97,25 @@ pub fn run(args: BenchArgs) -> Result<()> {
         print!("\n{}", crate::bench_e2e::format_costs(&costs, &rows));
         return Ok(());
     }
+    if args.what == "chaos" {
+        let scratch = tempfile::tempdir().context("creating a scratch directory")?;
+        let opts = crate::bench_chaos::ChaosOptions {
+            config: args.config.clone(),
+            duration_s: args.chaos_seconds,
+            kill_every_s: args.kill_every,
+            zenohd: args.zenohd.clone(),
+        };
+        let report = crate::bench_chaos::run_chaos(&opts, scratch.path())?;
+        print!("{}", crate::bench_chaos::format_report(&report));
+        return Ok(());
+    }
     if args.what == "deploy" {
         let steps = (args.seconds * 50.0).round().max(50.0) as usize;
         let rows = lpnav_deploy::bench::run_bench(steps, steps, 50.0)?;
         print!("{}", lpnav_deploy::bench::format_table(&rows));
         return Ok(());
     }
-    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`, `lpnav bench deploy` or `lpnav bench e2e`", args.what);
+    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`, `lpnav bench deploy`, `lpnav bench e2e` or `lpnav bench chaos`", args.what);
     lpnav_mujoco::enable_timers();
     let cache = scene::default_cache_dir();
     let t = Instant::now();

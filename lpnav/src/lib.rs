@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 pub mod bench;
+pub mod bench_chaos;
 pub mod bench_e2e;
 pub mod demo;
 pub mod render;
@@ -98,6 +99,7 @@ enum Command {
 
 /// Parses the process arguments and runs the command.
 pub fn run_cli() -> Result<()> {
+    lpnav_bus::init_zenoh_log_from_env();
     let cli = Cli::parse();
     match cli.command {
         Command::Demo(args) => demo::run(args),

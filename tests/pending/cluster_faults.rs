@@ -17,6 +17,12 @@ const RUN: &str = "cluster";
 /// The learner's batch timeout in these runs, s.
 const BATCH_TIMEOUT_S: f64 = 4.0;
 
+/// The last `n` lines of a process log.
+fn log_tail(log: &str, n: usize) -> String {
+    let lines: Vec<&str> = log.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
 fn s(v: &[&str]) -> Vec<String> {
     v.iter().map(|x| x.to_string()).collect()
 }
@@ -127,13 +133,8 @@ impl Run {
 
 /// Longest gap between consecutive iterations logged after `from_row`
 /// (scalars.csv column 2 is the learner's wall time).
-fn longest_gap_s(rows: &[Vec<f64>], from_row: usize) -> f64 {
-    rows.iter()
-        .skip(from_row.saturating_sub(1))
-        .collect::<Vec<_>>()
-        .windows(2)
-        .map(|w| w[1][2] - w[0][2])
-        .fold(0.0, f64::max)
+fn longest_gap_s(rows: &[lpnav_learner::curves::ScalarRow], from_row: usize) -> f64 {
+    rows[from_row.saturating_sub(1).min(rows.len())..].windows(2).map(|w| w[1].wall_s - w[0].wall_s).fold(0.0, f64::max)
 }
 
 #[test]
@@ -277,19 +278,26 @@ fn faults() -> Result<()> {
     let rows = scalar_rows(&run.run_dir);
     let gap = longest_gap_s(&rows, before);
     run.cluster.link("actor1", true)?;
+    let up_at = Instant::now();
     let (v1_down, _) = observed_version(&observer, "actor1");
+    // A put that was blocked on the dead link is released only after the
+    // client config's `wait_before_close` (60 s, so that a slow learner's
+    // back-pressure never closes a link); the session then reconnects
+    // within its retry period (<= 4 s).
     let rejoined = wait_for(
         "actor1 to take new weights after its link came back",
-        Duration::from_secs(120),
+        Duration::from_secs(180),
         || {
             a1.check_running()?;
             let (v, _) = observed_version(&observer, "actor1");
             Ok((v > v1_down).then_some(v))
         },
-    )?;
+    )
+    .with_context(|| format!("actor1 was at v{v1_down:?}; its log ends:\n{}", log_tail(&a1.output(), 40)))?;
     report(format!(
-        "actor1 link down {:.1} s: longest gap between iterations {gap:.1} s (batch timeout {BATCH_TIMEOUT_S} s); rejoined at v{rejoined:?}",
-        down_at.elapsed().as_secs_f64()
+        "actor1 link down {:.1} s: longest gap between iterations {gap:.1} s (batch timeout {BATCH_TIMEOUT_S} s); rejoined at v{rejoined:?} {:.1} s after the link came up",
+        up_at.duration_since(down_at).as_secs_f64(),
+        up_at.elapsed().as_secs_f64()
     ));
     ensure!(
         gap < BATCH_TIMEOUT_S + 15.0,
@@ -320,7 +328,7 @@ fn faults() -> Result<()> {
     learner.kill9();
     let killed_at = scalar_rows(&run.run_dir)
         .last()
-        .map(|r| r[0] as u64)
+        .map(|r| r.iteration as u64)
         .unwrap_or(0);
     let mut learner = run.learner(true)?;
     let restarted = Instant::now();
@@ -378,7 +386,7 @@ fn faults() -> Result<()> {
     }
     let rows = scalar_rows(&run.run_dir);
     ensure!(
-        rows.iter().all(|r| r[6].is_finite() && r[7].is_finite()),
+        rows.iter().all(|r| r.policy_loss.is_finite() && r.value_loss.is_finite()),
         "non-finite losses in scalars.csv"
     );
     let lost = number_after(&learner_out, "chunks lost").unwrap_or(0);

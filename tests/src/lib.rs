@@ -1,6 +1,7 @@
 //! Integration tests for lpnav live in `tests/tests/`: each drives real
 //! processes, real Zenoh sessions on 127.0.0.1, the real MuJoCo and libtorch.
 //! This library holds the small helpers they share.
+pub mod cluster;
 
 use std::path::PathBuf;
 

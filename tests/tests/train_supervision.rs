@@ -23,17 +23,13 @@ fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
 }
 
-/// scalars.csv rows (all columns).
-fn rows(run: &Path) -> Vec<Vec<f64>> {
-    read(&run.join("scalars.csv"))
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
-        .collect()
+/// scalars.csv rows, as the learner writes them.
+fn rows(run: &Path) -> Vec<lpnav_learner::curves::ScalarRow> {
+    lpnav_tests::cluster::scalar_rows(run)
 }
 
 fn iterations(run: &Path) -> Vec<f64> {
-    rows(run).iter().map(|r| r[0]).collect()
+    rows(run).iter().map(|r| r.iteration).collect()
 }
 
 fn wait_for(what: &str, secs: u64, g: &mut ChildGuard, log: &Path, mut done: impl FnMut() -> bool) {
@@ -132,9 +128,7 @@ fn both_actors_killed_with_sigkill_are_restarted_and_training_resumes_then_ctrl_
         "final checkpoint at the last iteration\n{stdout}"
     );
     // The learner saw both leave and come back: counted in scalars.csv.
-    let header = read(&run.join("scalars.csv")).lines().next().unwrap_or_default().to_string();
-    let col = header.split(',').position(|c| c == "actor_restarts").expect("an actor_restarts column");
-    let restarts = rows(&run).last().expect("row")[col];
+    let restarts = rows(&run).last().expect("row").actor_restarts;
     assert!(restarts >= 2.0, "actor_restarts column: {restarts}");
     assert!(stdout.contains("written by this run"), "{stdout}");
 }

@@ -100,6 +100,8 @@ pub fn run_chaos(opts: &ChaosOptions, scratch: &Path) -> Result<ChaosReport> {
     // Short waits so that a killed actor costs one batch timeout, not the default 30 s.
     file.learner.batch_timeout_s = file.learner.batch_timeout_s.min(5.0);
     file.learner.progress = false;
+    // Train until the chaos run ends, whatever the config's own budget.
+    file.learner.iterations = 0;
     file.actor.weights_wait_s = file.actor.weights_wait_s.min(3.0);
     let config = scratch.join("chaos.toml");
     std::fs::write(&config, file.to_toml()?).context("writing the chaos config")?;

@@ -129,7 +129,7 @@ fn secured() -> Result<()> {
     let mut a2 = actor("actor2", "2")?;
     let mut obs_args = s(&["telemetry", "--json", "--mode", "client", "--no-listen"]);
     obs_args.extend(role_args("observer"));
-    let mut observer = spawn("observer", "observer", DRIVER, obs_args)?;
+    let observer = spawn("observer", "observer", DRIVER, obs_args)?;
     wait_for(
         "3 PPO iterations on the secured cluster",
         Duration::from_secs(400),

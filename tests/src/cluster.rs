@@ -536,17 +536,10 @@ impl Drop for Proc {
     }
 }
 
-/// Rows of a run's scalars.csv (numbers; a field that does not parse is NaN).
-pub fn scalar_rows(run_dir: &Path) -> Vec<Vec<f64>> {
-    let text = std::fs::read_to_string(run_dir.join("scalars.csv")).unwrap_or_default();
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            l.split(',')
-                .map(|v| v.parse().unwrap_or(f64::NAN))
-                .collect()
-        })
-        .collect()
+/// The complete rows of a run's scalars.csv (read with the learner's own
+/// serde rows; a field is reached by name, or by column index).
+pub fn scalar_rows(run_dir: &Path) -> Vec<lpnav_learner::curves::ScalarRow> {
+    lpnav_learner::curves::read_rows(&run_dir.join("scalars.csv"))
 }
 
 /// Polls `check` every 200 ms until it gives `Some`, for at most `timeout`;

@@ -94,8 +94,9 @@ scalar_row! {
     return_std,
     /// Global gradient norm before clipping, mean over the update's steps.
     grad_norm,
-    /// CPU seconds of the learner process so far (user + system), for
-    /// curves against CPU time.
+    /// CPU seconds of the learner so far (user + system; a resumed run
+    /// continues the count of the rows before it), for curves against CPU
+    /// time.
     learner_cpu_s,
 }
 
@@ -146,23 +147,29 @@ impl ScalarLog {
     /// One panel per curve (reward, episode length, goal-velocity tracking,
     /// env-steps/s, curriculum speed cap), stacked, against iteration.
     pub fn save_png(&self, path: &Path) -> Result<(), lpnav_plot::PlotError> {
-        let series = |value: fn(&ScalarRow) -> f64| {
-            self.rows.iter().filter(|r| value(r).is_finite()).map(|r| [r.iteration, value(r)]).collect::<Vec<_>>()
+        type Column = fn(&ScalarRow) -> f64;
+        let series = |x: Column, y: Column| {
+            self.rows.iter().filter(|r| x(r).is_finite() && y(r).is_finite()).map(|r| [x(r), y(r)]).collect::<Vec<_>>()
         };
-        let panels: [(&str, fn(&ScalarRow) -> f64); 5] = [
-            ("mean episode reward", |r| r.mean_reward),
-            ("mean episode length (policy steps)", |r| r.mean_episode_length),
-            ("track_goal_velocity per episode", |r| r.track_goal_velocity),
-            ("env steps / s", |r| r.env_steps_per_s),
-            ("velocity curriculum: commanded-speed cap (m/s)", |r| r.curriculum_v_max),
+        let iteration: Column = |r| r.iteration;
+        // The episode length also against samples and learner CPU hours:
+        // what a run costs, comparable across batch sizes and machines.
+        let panels: [(&str, &str, Column, Column); 7] = [
+            ("mean episode reward", "PPO iteration", iteration, |r| r.mean_reward),
+            ("mean episode length (policy steps)", "PPO iteration", iteration, |r| r.mean_episode_length),
+            ("mean episode length (policy steps)", "samples (millions)", |r| r.env_steps / 1e6, |r| r.mean_episode_length),
+            ("mean episode length (policy steps)", "learner CPU hours", |r| r.learner_cpu_s / 3600.0, |r| r.mean_episode_length),
+            ("track_goal_velocity per episode", "PPO iteration", iteration, |r| r.track_goal_velocity),
+            ("env steps / s", "PPO iteration", iteration, |r| r.env_steps_per_s),
+            ("velocity curriculum: commanded-speed cap (m/s)", "PPO iteration", iteration, |r| r.curriculum_v_max),
         ];
         let (w, h) = (900u32, 260u32);
         let mut stacked = lpnav_plot::Canvas::new(w, h * panels.len() as u32, lpnav_plot::Rgba::WHITE);
-        for (k, (title, col)) in panels.into_iter().enumerate() {
-            let panel = LinePlot::new(title).x_label("PPO iteration").series(title, series(col)).render(w, h);
+        for (k, (title, x_label, x, y)) in panels.into_iter().enumerate() {
+            let panel = LinePlot::new(title).x_label(x_label).series(title, series(x, y)).render(w, h);
             for (i, c) in panel.pixels().enumerate() {
-                let (x, y) = (i as u32 % w, i as u32 / w);
-                stacked.put_pixel(x as i64, (y + k as u32 * h) as i64, c);
+                let (px, py) = (i as u32 % w, i as u32 / w);
+                stacked.put_pixel(px as i64, (py + k as u32 * h) as i64, c);
             }
         }
         stacked.save_png(path)

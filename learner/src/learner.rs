@@ -451,6 +451,13 @@ pub fn run_learner(
         }
     }
     let mut log = ScalarLog::open(&dir.scalars(), resume).map_err(io(&dir.scalars()))?;
+    // A resumed run's curves go on: samples, wall and CPU seconds continue
+    // from the last row kept instead of starting again at 0 (curves against
+    // samples or CPU hours then span every session of a campaign).
+    let finite_or_zero = |v: f64| if v.is_finite() { v } else { 0.0 };
+    let (steps_before, wall_before, cpu_before) = log.rows.last().map_or((0.0, 0.0, 0.0), |r| {
+        (finite_or_zero(r.env_steps), finite_or_zero(r.wall_s), finite_or_zero(r.learner_cpu_s))
+    });
 
     let keys = bus.keys().clone();
     let weights = bus.latest_publisher::<WeightsUpdate>(&keys.weights(&cfg.policy))?;
@@ -615,8 +622,8 @@ pub fn run_learner(
         let rate = env_steps_window as f64 / window_start.elapsed().as_secs_f64().max(1e-9);
         log.push(ScalarRow {
             iteration: ppo.version() as f64,
-            env_steps: summary.env_steps as f64,
-            wall_s: started.elapsed().as_secs_f64(),
+            env_steps: steps_before + summary.env_steps as f64,
+            wall_s: wall_before + started.elapsed().as_secs_f64(),
             env_steps_per_s: rate,
             mean_reward: mean(&rewards),
             mean_episode_length: mean(&lengths),
@@ -646,7 +653,7 @@ pub fn run_learner(
             value_std: upd.value_std,
             return_std: upd.return_std,
             grad_norm: upd.grad_norm,
-            learner_cpu_s: process_cpu_seconds(),
+            learner_cpu_s: cpu_before + process_cpu_seconds(),
         })
         .map_err(io(&dir.scalars()))?;
         bar.set_position(ppo.version());

@@ -42,7 +42,30 @@ pub struct ChaosReport {
     pub bad_checkpoints: Vec<String>,
 }
 
-fn start(cmd: &mut Command, log: &Path) -> Result<Child> {
+/// A child process that is killed (SIGKILL) and reaped when dropped, so
+/// that a run ending early on an error leaves no actor or router behind.
+struct KillOnDrop(Child);
+
+impl std::ops::Deref for KillOnDrop {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for KillOnDrop {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        kill9(&mut self.0);
+    }
+}
+
+fn start(cmd: &mut Command, log: &Path) -> Result<KillOnDrop> {
     let file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -52,6 +75,7 @@ fn start(cmd: &mut Command, log: &Path) -> Result<Child> {
         .stdout(file.try_clone()?)
         .stderr(file)
         .spawn()
+        .map(KillOnDrop)
         .with_context(|| format!("starting {cmd:?}"))
 }
 
@@ -113,7 +137,7 @@ pub fn run_chaos(opts: &ChaosOptions, scratch: &Path) -> Result<ChaosReport> {
     let root = std::env::current_dir()?;
     let router_cfg = root.join("configs/zenoh/router.json5");
     let client_cfg = root.join("configs/zenoh/client.json5");
-    let router = |log: &Path| -> Result<Child> {
+    let router = |log: &Path| -> Result<KillOnDrop> {
         start(
             Command::new(&opts.zenohd)
                 .arg("-c")
@@ -157,7 +181,7 @@ pub fn run_chaos(opts: &ChaosOptions, scratch: &Path) -> Result<ChaosReport> {
         run_dir.display().to_string(),
     ];
     let mut learner = start(&mut client(&learner_args), &logs.join("learner.log"))?;
-    let mut actors: Vec<Child> = (0..2)
+    let mut actors: Vec<KillOnDrop> = (0..2)
         .map(|i| {
             start(
                 &mut client(&actor_args(i)),

@@ -41,6 +41,8 @@ pub enum ExportError {
     Robot(String),
     #[error("config {path}: {reason}")]
     Config { path: PathBuf, reason: String },
+    #[error("writing {0}")]
+    Write(String),
     #[error("{action} {path}: {source}")]
     Io { action: &'static str, path: PathBuf, source: std::io::Error },
 }
@@ -140,7 +142,5 @@ pub fn export_network(
 
 /// Temporary file, then rename: a reader never sees half a policy.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(|source| ExportError::Io { action: "writing", path: tmp.clone(), source })?;
-    std::fs::rename(&tmp, path).map_err(|source| ExportError::Io { action: "renaming into", path: path.into(), source })
+    lpnav_model::weights::write_atomic(path, bytes).map_err(|e| ExportError::Write(e.to_string()))
 }

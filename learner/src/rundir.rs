@@ -8,7 +8,6 @@
 //! `lpnav train` does, as rsl_rl dates every run); a resumed run first drops
 //! the `scalars.csv` rows written after its checkpoint
 //! ([`RunDir::truncate_scalars_after`]), so iterations never repeat.
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Why a run directory cannot take a fresh run.
@@ -109,7 +108,7 @@ impl RunDir {
         }
         if dropped > 0 {
             let kept = writer.into_inner().map_err(|e| std::io::Error::other(e.to_string()))?;
-            Self::write_atomic(&path, &String::from_utf8_lossy(&kept))?;
+            lpnav_model::weights::write_atomic(&path, &kept).map_err(std::io::Error::other)?;
         }
         Ok(dropped)
     }
@@ -143,16 +142,6 @@ impl RunDir {
             .collect();
         all.sort();
         all
-    }
-    /// Writes `text` atomically (temp file + rename).
-    pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
-        let tmp = path.with_extension("tmp");
-        {
-            let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(text.as_bytes())?;
-            f.sync_all()?;
-        }
-        std::fs::rename(tmp, path)
     }
 }
 

@@ -154,7 +154,12 @@ impl Model {
     /// Writes the compiled model (`.mjb`), atomically (temp file + rename).
     pub fn save_mjb(&self, path: impl AsRef<Path>) -> Result<(), MjError> {
         let path = path.as_ref();
-        let tmp = path.with_extension(format!("mjb.tmp{}", std::process::id()));
+        // Unique per process *and* per call: test threads of one process
+        // compile the same scene at once, and a shared temp name let one
+        // thread rename away the file the other was about to rename.
+        static SAVES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = SAVES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let tmp = path.with_extension(format!("mjb.tmp{}-{n}", std::process::id()));
         let c = c_path(&tmp)?;
         // SAFETY: valid model and path; null buffer means "write to file".
         unsafe { ffi::mj_saveModel(self.ptr.as_ptr(), c.as_ptr(), std::ptr::null_mut(), 0) };

@@ -194,3 +194,28 @@ fn mocap_boxes_move_and_rotate_without_recompiling() {
     assert!((side.dist - 2.9).abs() < 1e-9);
     assert!(data.ray(&model, [0.0, 1.2, 0.5], [1.0, 0.0, 0.0], None, true, -1).is_none());
 }
+
+#[test]
+fn threads_saving_one_compiled_model_at_once_all_succeed() {
+    // Test threads of one process compile and cache the same scene at once
+    // (CI run of 2026-12-17: one of them failed with "No such file").
+    let model = std::sync::Arc::new(Model::from_xml(g1_dir().join("scene.xml")).expect("load G1 scene.xml"));
+    let dir = tempfile::tempdir().unwrap();
+    let mjb = dir.path().join("shared.mjb");
+    let results: Vec<Result<(), String>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..8)
+            .map(|_| {
+                let (model, mjb) = (model.clone(), mjb.clone());
+                s.spawn(move || (0..5).try_for_each(|_| model.save_mjb(&mjb).map_err(|e| e.to_string())))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().expect("saving thread panicked")).collect()
+    });
+    for r in &results {
+        assert!(r.is_ok(), "{r:?}");
+    }
+    let reloaded = Model::from_mjb(&mjb).expect("the file left behind is a whole model");
+    assert_eq!(reloaded.nu(), model.nu());
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
+    assert_eq!(leftovers.len(), 1, "no temp files left behind: {leftovers:?}");
+}

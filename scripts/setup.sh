@@ -197,4 +197,35 @@ REQ
   fi
 fi
 
+# --- Python venv of the G1 stand-in (Unitree's SDK over CycloneDDS) ----------
+if [ "${LPNAV_PYTHON:-0}" = "1" ]; then
+  UNITREE_VENV="$DEPS/unitree-venv"
+  # scripts/g1_standin.py: Unitree's Python SDK (the maintained fork
+  # unitree-sdk2py-dimos: the PyPI unitree_sdk2 1.0.1 does not import, and
+  # pins a cyclonedds without a wheel for this Python), CycloneDDS's Python
+  # binding with its bundled libddsc, and MuJoCo 4.0 (the version the Rust
+  # side links) to step the menagerie G1. --no-deps: the list is complete
+  # for what the stand-in imports (the SDK's opencv serves only its camera
+  # examples, cyclonedds's rich-click only its CLI tools).
+  UNITREE_REQ="$DEPS/unitree-venv-requirements.txt"
+  cat >"$UNITREE_REQ" <<'REQ'
+unitree-sdk2py-dimos==1.0.3 --hash=sha256:8057cad5de5877757bc586b2ba5ddbe84522ce4c8c3d624464ef975cafa5daec
+cyclonedds==11.0.1 --hash=sha256:dce635041d42e954a5fec187dabf99d4b36c9daa54cc97d6d2238985e3ef6101
+mujoco==4.0.0 --hash=sha256:693a48af2b683c8613f750be66c69a3262014becb0f08674730c4d461a2f0a8d
+mujoco-core==4.0.0 --hash=sha256:885bd9b9cc0a6b5ba1114923eb954027652a6a0c115fa46b3218b83bae72ac4f
+numpy==2.4.6 --hash=sha256:89cd468399cfd2504718f0ba50e410dca55a170b61a02ad92bb18c8a65186e93
+REQ
+  want=$(sha256sum "$UNITREE_REQ" | cut -d' ' -f1)
+  if [ ! -f "$UNITREE_VENV/.lpnav-stamp" ] || [ "$(cat "$UNITREE_VENV/.lpnav-stamp")" != "$want" ]; then
+    log "creating the G1 stand-in's python venv (unitree_sdk2py, cyclonedds, mujoco)"
+    rm -rf "$UNITREE_VENV"
+    "$PY" -m venv "$UNITREE_VENV"
+    "$UNITREE_VENV/bin/pip" install -q --no-deps --require-hashes --only-binary=:all: -r "$UNITREE_REQ"
+    "$UNITREE_VENV/bin/python" -c "import mujoco, cyclonedds, unitree_sdk2py.utils.crc" >&2
+    echo "$want" >"$UNITREE_VENV/.lpnav-stamp"
+  else
+    log "G1 stand-in venv: cached"
+  fi
+fi
+
 log "ready: MuJoCo $MJ_DIR, libtorch $(readlink "$DEPS/libtorch"), G1 $G1_DIR"

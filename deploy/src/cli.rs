@@ -1,9 +1,11 @@
-//! `lpnav deploy` (the runtime on the sim robot) and `lpnav goal` (an
-//! operator's goal stream).
+//! `lpnav deploy` (the runtime on the sim robot or on a real G1 over DDS)
+//! and `lpnav goal` (an operator's goal stream).
 use crate::config::DeployConfig;
 use crate::goal::GoalSource;
 use crate::runtime::{JointTable, RunOptions, Runtime, RuntimeIo};
+use crate::robot::Robot;
 use crate::sim_robot::SimRobot;
+use crate::unitree_robot::UnitreeRobot;
 use crate::weights::load_backbone;
 use anyhow::{anyhow, bail, Context};
 use lpnav_proto::keys::Keys;
@@ -28,9 +30,22 @@ fn family(s: &str) -> Result<LayoutFamily, String> {
         .map_err(|_| format!("`{s}` is not a layout family (flat, open_wall, indoor, rough)"))
 }
 
-/// `lpnav deploy`: the runtime on the simulated G1.
+/// Which robot `lpnav deploy` drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RobotKind {
+    /// The MuJoCo G1 in this process (sim2sim).
+    Sim,
+    /// A real G1 (or a stand-in) over Unitree SDK2's DDS: `rt/lowstate` in,
+    /// `rt/lowcmd` out; settings in the config's `[unitree]`.
+    Unitree,
+}
+
+/// `lpnav deploy`: the runtime on the simulated G1 or a real one.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DeployArgs {
+    /// The robot: `sim` (MuJoCo here) or `unitree` (a G1 over DDS).
+    #[arg(long, value_enum, default_value = "sim")]
+    pub robot: RobotKind,
     /// Deploy settings (TOML, e.g. configs/deploy.toml); defaults otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -108,18 +123,66 @@ fn scene(args: &DeployArgs) -> anyhow::Result<LayoutSpec> {
     }
 }
 
-/// Runs the deploy runtime on the sim robot until the duration or Ctrl-C.
+/// Runs the deploy runtime on the chosen robot until the duration or Ctrl-C.
 pub fn run_deploy(args: &DeployArgs) -> anyhow::Result<()> {
     let cfg = match &args.config {
         Some(p) => DeployConfig::load(p)?,
         None => DeployConfig::default(),
     };
     cfg.validate()?;
-    let layout = scene(args)?;
     let model = lpnav_sim::scene::load_training_model(16, &lpnav_sim::scene::default_cache_dir())?;
-    let robot = SimRobot::new(&model, &cfg.robot, &cfg.nav.sensors, &layout, cfg.sim.clone())?;
-    let joints = JointTable::from_g1(robot.g1());
+    match args.robot {
+        RobotKind::Sim => {
+            let layout = scene(args)?;
+            let robot = SimRobot::new(&model, &cfg.robot, &cfg.nav.sensors, &layout, cfg.sim.clone())?;
+            let joints = JointTable::from_g1(robot.g1());
+            let label = format!("sim G1 on a {:?} scene", layout.family);
+            if let Some(out) = &args.out {
+                std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+                // For `lpnav record --layout`: the obstacles as a Foxglove scene.
+                std::fs::write(out.join("layout.json"), serde_json::to_string_pretty(&layout)?)?;
+            }
+            drive(args, &cfg, robot, joints, &label, |_| String::new())
+        }
+        RobotKind::Unitree => {
+            // The joint table (nominal pose, gains, action scale) is the
+            // training robot's; its actuators must be in Unitree motor order.
+            let mut model = model.try_clone().ok_or_else(|| anyhow!("copying the G1 model failed"))?;
+            let g1 = lpnav_sim::robot::G1::configure(&mut model, &cfg.robot)?;
+            crate::unitree::check_motor_order(&g1.joint_names)
+                .map_err(|e| anyhow!("the training G1's actuators are not in Unitree motor order: {e}"))?;
+            let joints = JointTable::from_g1(&g1);
+            eprintln!(
+                "lpnav deploy: waiting for rt/lowstate on DDS domain {} (up to {} s) ...",
+                cfg.unitree.domain_id, cfg.unitree.connect_timeout_s
+            );
+            let robot = UnitreeRobot::connect(&cfg.unitree, &cfg.nav.sensors)?;
+            let label = format!("G1 over DDS (domain {}, mode_machine {})", cfg.unitree.domain_id, robot.mode_machine());
+            drive(args, &cfg, robot, joints, &label, |r| {
+                let c = r.counters();
+                let l = crate::timing::Quantiles::of(r.latencies_us());
+                format!(
+                    "  DDS link: {} LowStates ({} bad CRC, {} undecodable), {} LowCmds ({} damping stops), {} ToF frames, {} odometry\n  \
+                     LowState received -> LowCmd written: median {:.0} us, p99 {:.0} us, worst {:.0} us\n",
+                    c.states, c.bad_crc_states, c.malformed, c.commands, c.damping_commands, c.tof_frames, c.odometry,
+                    l.median, l.p99, l.worst
+                )
+            })
+        }
+    }
+}
 
+/// The loop on any robot: backbone, bus, goals, telemetry, then run.
+/// `link_report` adds robot-specific lines to the summary.
+fn drive<R: Robot>(
+    args: &DeployArgs,
+    cfg: &DeployConfig,
+    robot: R,
+    joints: JointTable,
+    label: &str,
+    link_report: impl Fn(&R) -> String,
+) -> anyhow::Result<()> {
+    let cfg = cfg.clone();
     let bus = args.bus.open(&args.source, "deploy").map_err(|e| anyhow!("{e}"))?;
     let follow_keys = args.follow.as_deref().map(Keys::new).transpose().map_err(|e| anyhow!("--follow: {e}"))?;
     let (backbone, version, weights_sub) = match (&args.weights, &follow_keys) {
@@ -161,11 +224,9 @@ pub fn run_deploy(args: &DeployArgs) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         std::fs::write(out.join("deploy_config.toml"), toml::to_string_pretty(&cfg)?)?;
-        // For `lpnav record --layout`: the obstacles as a Foxglove scene.
-        std::fs::write(out.join("layout.json"), serde_json::to_string_pretty(&layout)?)?;
     }
     let io = RuntimeIo { telemetry: Some(telemetry), goals, weights: weights_sub };
-    let joint_names = robot.joint_names_owned();
+    let joint_names = robot.joint_names().to_vec();
     let mut runtime = Runtime::new(cfg.clone(), robot, joints, backbone, version, goal, io)?;
     if let Some(path) = &args.planner {
         let planner = crate::planner::PlannerDriver::load(path, &joint_names)?;
@@ -185,19 +246,24 @@ pub fn run_deploy(args: &DeployArgs) -> anyhow::Result<()> {
     if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    eprintln!(
-        "lpnav deploy: sim G1 on a {:?} scene, backbone v{version}, telemetry on {}",
-        layout.family,
-        keys.telemetry(&args.stream)
-    );
+    eprintln!("lpnav deploy: {label}, backbone v{version}, telemetry on {}", keys.telemetry(&args.stream));
     let opts = RunOptions { duration_s: args.duration, realtime: !args.no_realtime };
     let started = Instant::now();
-    let summary = runtime.run(&opts, &stop, Some(&pb))?;
+    let result = runtime.run(&opts, &stop, Some(&pb));
     pb.finish_and_clear();
+    let link = link_report(runtime.robot());
+    let summary = match result {
+        Ok(summary) => summary,
+        Err(e) => {
+            eprint!("{link}");
+            return Err(e.into());
+        }
+    };
     println!("{summary}");
+    print!("{link}");
     println!("  wall time {:.1} s", started.elapsed().as_secs_f64());
     if let Some(out) = &args.out {
-        std::fs::write(out.join("summary.txt"), summary.to_string())?;
+        std::fs::write(out.join("summary.txt"), format!("{summary}\n{link}"))?;
     }
     drop(runtime);
     bus.close()?;

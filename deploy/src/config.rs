@@ -55,6 +55,8 @@ pub struct DeployConfig {
     pub robot: RobotConfig,
     /// The simulated robot.
     pub sim: SimRobotConfig,
+    /// The real G1 over DDS (`lpnav deploy --robot unitree`).
+    pub unitree: crate::unitree_robot::UnitreeConfig,
 }
 
 impl Default for DeployConfig {
@@ -74,6 +76,7 @@ impl Default for DeployConfig {
             nav: NavConfig::default(),
             robot: RobotConfig::default(),
             sim: SimRobotConfig::default(),
+            unitree: Default::default(),
         }
     }
 }
@@ -85,6 +88,8 @@ pub enum ConfigError {
     Field { field: &'static str, value: String, why: &'static str },
     #[error("deploy config: {0}")]
     Nav(#[from] lpnav_nav::error::ConfigError),
+    #[error("deploy config: {0}")]
+    Unitree(String),
     #[error("deploy config {path}: {reason}")]
     File { path: String, reason: String },
 }
@@ -122,6 +127,7 @@ impl DeployConfig {
             return Err(ConfigError::Field { field: "torch_threads", value: "0".into(), why: "must be at least 1" });
         }
         self.nav.validate()?;
+        self.unitree.validate().map_err(ConfigError::Unitree)?;
         Ok(())
     }
 

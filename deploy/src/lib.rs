@@ -5,8 +5,8 @@
 //! always after it, the frozen backbone last — with a damping mode on a
 //! fall, a stop on stale commands, live weight following, and telemetry on
 //! `lpnav/<source>/telemetry/<stream>` for `lpnav telemetry` / `lpnav record`.
-//! Implementations of [`Robot`]: [`SimRobot`] (MuJoCo G1, sim2sim) and the
-//! documented real-G1 seam in [`unitree`].
+//! Implementations of [`Robot`]: [`SimRobot`] (MuJoCo G1, sim2sim) and
+//! [`UnitreeRobot`] (the real G1 over Unitree SDK2's DDS, [`unitree`]).
 //!
 //! ```no_run
 //! use lpnav_deploy::{DeployConfig, GoalSource, JointTable, Runtime, RuntimeIo, SimRobot, RunOptions};
@@ -33,6 +33,7 @@ pub mod runtime;
 pub mod sim_robot;
 pub mod timing;
 pub mod unitree;
+pub mod unitree_robot;
 pub mod weights;
 
 pub use config::DeployConfig;
@@ -41,6 +42,7 @@ pub use planner::PlannerDriver;
 pub use robot::{JointCommand, Odometry, Robot, RobotError, RobotReading};
 pub use runtime::{DeployError, JointTable, Mode, RunOptions, RunSummary, Runtime, RuntimeCounters, RuntimeIo};
 pub use sim_robot::{SimRobot, SimRobotConfig};
+pub use unitree_robot::{UnitreeConfig, UnitreeRobot};
 pub use timing::{LoopStats, Quantiles, TimingSummary};
 pub mod cli;
 pub mod bench;

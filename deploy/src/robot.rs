@@ -1,10 +1,10 @@
 //! The robot interface the control loop runs behind: read the state, read
 //! the ToF frame, send joint targets with PD gains, advance one tick.
 //!
-//! Two implementations are meant to exist: [`SimRobot`](crate::SimRobot)
-//! (MuJoCo G1, the training world's code, physics at its own rate: sim2sim)
-//! and the real G1 through Zenoh's DDS bridge (see [`crate::unitree`] for
-//! the seam: `rt/lowstate` in, `rt/lowcmd` out).
+//! Two implementations: [`SimRobot`](crate::SimRobot) (MuJoCo G1, the
+//! training world's code, physics at its own rate: sim2sim) and the real G1
+//! over its DDS, [`UnitreeRobot`](crate::unitree_robot::UnitreeRobot)
+//! (`rt/lowstate` in, `rt/lowcmd` out).
 
 /// The robot's own estimate of its planar pose and velocity (odometry). The
 /// sim robot reports the physics truth; a real robot its state estimator.
@@ -60,6 +60,8 @@ pub enum RobotError {
     NonFiniteCommand { robot: String, joint: usize, what: &'static str },
     #[error("robot `{robot}`: the simulation diverged at t = {time_s:.3} s")]
     Diverged { robot: String, time_s: f64 },
+    #[error("robot `{robot}`: nothing on {topic} for {age_ms:.0} ms (limit {limit_ms:.0} ms): the robot or its link went silent")]
+    Silent { robot: String, topic: &'static str, age_ms: f64, limit_ms: f64 },
     #[error("robot `{robot}`: {reason}")]
     Setup { robot: String, reason: String },
     #[error("robot `{robot}`: the state reading's `{field}` has {found} values, the robot has {expected} joints (refused: it would shift or overrun the observation)")]

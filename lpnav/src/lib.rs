@@ -30,9 +30,14 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Print observation layouts (named terms with sizes and offsets).
     Describe {
-        /// What to describe: `obs` (observation layouts) or `config` (every
-        /// training setting with its default, as TOML).
+        /// What to describe: `obs` (observation layouts), `config` (every
+        /// training setting with its default, as TOML) or `rays` (the ToF
+        /// grids' origins and zone directions in the pelvis frame, as JSON:
+        /// what a ToF driver or the G1 stand-in casts).
         what: String,
+        /// For `rays`: the deploy config whose `[nav.sensors]` to use.
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
     },
     /// Distributed PPO on this machine: one learner and K actor processes
     /// on a local Zenoh peer network (nothing to start).
@@ -113,7 +118,15 @@ pub fn run_cli() -> Result<()> {
         }
         Command::Learner(args) => train::learner(args),
         Command::Actor(args) => train::actor(args),
-        Command::Describe { what } => match what.as_str() {
+        Command::Describe { what, config } => match what.as_str() {
+            "rays" => {
+                let cfg = match config {
+                    Some(p) => lpnav_deploy::DeployConfig::load(&p)?,
+                    None => lpnav_deploy::DeployConfig::default(),
+                };
+                println!("{}", describe_rays(&cfg.nav.sensors));
+                Ok(())
+            }
             "obs" => {
                 for layout in lpnav_sim::obs::all() {
                     println!("{}", layout.describe());
@@ -127,7 +140,7 @@ pub fn run_cli() -> Result<()> {
                 print!("{}", f.to_toml()?);
                 Ok(())
             }
-            other => anyhow::bail!("nothing called `{other}` to describe; try `lpnav describe obs` or `lpnav describe config`"),
+            other => anyhow::bail!("nothing called `{other}` to describe; try `lpnav describe obs`, `config` or `rays`"),
         },
         Command::Plan { layout, png } => {
             let report = lpnav_teacher::run_plan_command(&layout, &png, &Default::default())
@@ -146,4 +159,28 @@ pub fn run_cli() -> Result<()> {
         Command::Record { bus, args } => Ok(lpnav_telemetry::cli::run_record(&bus, &args)?),
         Command::Replay { bus, args } => Ok(lpnav_telemetry::cli::run_replay(&bus, &args)?),
     }
+}
+
+/// The ray geometry of `sensors` as JSON: per group (front, left, right) the
+/// origin and the 64 unit zone directions in the pelvis frame, row-major.
+fn describe_rays(sensors: &lpnav_nav::raygrid::SensorConfig) -> String {
+    let geometry = lpnav_nav::raygrid::RayGeometry::new(&sensors.grid, &sensors.mounts);
+    let zones = geometry.dirs_base.len() / geometry.origins_base.len();
+    let groups: Vec<serde_json::Value> = ["front", "left", "right"]
+        .iter()
+        .enumerate()
+        .map(|(g, name)| {
+            let o = geometry.origins_base[g];
+            let dirs: Vec<[f32; 3]> = geometry.dirs_base[g * zones..(g + 1) * zones].iter().map(|d| [d.x, d.y, d.z]).collect();
+            serde_json::json!({ "name": name, "origin_base": [o.x, o.y, o.z], "dirs_base": dirs })
+        })
+        .collect();
+    serde_json::json!({
+        "frame": "pelvis (base) body frame; distances along each direction, +inf = no return",
+        "range_m": sensors.grid.range_m,
+        "update_hz": sensors.grid.update_hz,
+        "floor_returns": sensors.floor.returns,
+        "groups": groups,
+    })
+    .to_string()
 }

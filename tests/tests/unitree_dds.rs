@@ -1,0 +1,173 @@
+//! `lpnav deploy --robot unitree` against a G1 stand-in written with
+//! Unitree's own Python SDK (scripts/g1_standin.py: unitree_sdk2py over
+//! CycloneDDS, the menagerie G1 mesh model stepped in MuJoCo at 500 Hz from
+//! each LowCmd's PD targets, every command's CRC checked with the SDK's CRC
+//! utility). Both run in a network namespace of the test's own (DDS
+//! discovers by multicast on its loopback), with the committed campaign
+//! backbone. Needs root and `LPNAV_PYTHON=1 scripts/setup.sh`.
+use anyhow::{ensure, Context, Result};
+use lpnav_tests::cluster::{Cluster, Proc};
+use std::path::PathBuf;
+use std::time::Duration;
+
+const DRIVER: &str = env!("CARGO_BIN_EXE_lpnav-driver");
+
+fn standin_python() -> Result<PathBuf> {
+    let python = lpnav_tests::repo_root().join(".deps/unitree-venv/bin/python");
+    ensure!(python.is_file(), "{} is missing: run LPNAV_PYTHON=1 scripts/setup.sh", python.display());
+    Ok(python)
+}
+
+/// The newest committed backbone of the G1 campaign.
+fn backbone() -> Result<PathBuf> {
+    let dir = lpnav_tests::repo_root().join("results/g1_backbone/checkpoints");
+    let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+        .collect();
+    found.sort();
+    found.pop().with_context(|| format!("no checkpoint in {}", dir.display()))
+}
+
+/// One robot host: a namespace whose loopback carries multicast, the ray
+/// geometry file and a deploy config on DDS domain 1.
+struct Bench {
+    cluster: Cluster,
+    dir: tempfile::TempDir,
+}
+
+impl Bench {
+    fn up() -> Result<Bench> {
+        let cluster = Cluster::up(&["g1"], &[])?;
+        for args in [&["ip", "link", "set", "lo", "multicast", "on"][..], &["ip", "route", "add", "224.0.0.0/4", "dev", "lo"]] {
+            cluster.exec("g1", args)?;
+        }
+        let dir = tempfile::tempdir()?;
+        let rays = std::process::Command::new(DRIVER).args(["describe", "rays"]).output()?;
+        ensure!(rays.status.success(), "lpnav describe rays: {}", String::from_utf8_lossy(&rays.stderr));
+        std::fs::write(dir.path().join("rays.json"), &rays.stdout)?;
+        std::fs::write(dir.path().join("deploy.toml"), "[unitree]\ndomain_id = 1\n")?;
+        Ok(Bench { cluster, dir })
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    fn standin(&self, label: &str, extra: &[&str]) -> Result<Proc> {
+        let root = lpnav_tests::repo_root();
+        let mut args: Vec<String> = vec![
+            root.join("scripts/g1_standin.py").display().to_string(),
+            "--domain".into(),
+            "1".into(),
+            "--scene".into(),
+            root.join(".deps/assets/unitree_g1/scene.xml").display().to_string(),
+            "--rays".into(),
+            self.path("rays.json").display().to_string(),
+            "--report".into(),
+            self.path(&format!("{label}.json")).display().to_string(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        self.cluster.spawn("g1", label, standin_python()?, &args)
+    }
+
+    fn deploy(&self, label: &str, extra: &[&str]) -> Result<Proc> {
+        let mut args: Vec<String> = ["deploy", "--robot", "unitree", "--goal", "0,0", "--source", "g1"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        args.extend(["--config".into(), self.path("deploy.toml").display().to_string()]);
+        args.extend(["--weights".into(), backbone()?.display().to_string()]);
+        args.extend(extra.iter().map(|s| s.to_string()));
+        self.cluster.spawn("g1", label, DRIVER, &args)
+    }
+
+    fn report(&self, label: &str) -> Result<serde_json::Value> {
+        let path = self.path(&format!("{label}.json"));
+        let text = std::fs::read_to_string(&path).with_context(|| format!("the stand-in wrote no {}", path.display()))?;
+        Ok(serde_json::from_str(&text)?)
+    }
+}
+
+fn num(report: &serde_json::Value, key: &str) -> f64 {
+    report[key].as_f64().unwrap_or(f64::NAN)
+}
+
+fn finish(proc: &mut Proc, within: Duration) -> Result<(bool, String)> {
+    let status = proc.wait_timeout(within)?;
+    Ok((status.success(), proc.output()))
+}
+
+#[test]
+fn deploy_holds_the_standin_g1_upright_over_dds_with_valid_crcs_and_telemetry_on_the_usual_keys() -> Result<()> {
+    let bench = Bench::up()?;
+    let mut standin = bench.standin("standin", &["--duration", "11"])?;
+    let mcap = bench.path("g1.mcap");
+    let mut record =
+        bench.cluster.spawn("g1", "record", DRIVER, &["record".into(), mcap.display().to_string(), "--duration".into(), "9".into()])?;
+    std::thread::sleep(Duration::from_secs(1));
+    let mut deploy = bench.deploy("deploy", &["--duration", "5"])?;
+    let (ok, deploy_log) = finish(&mut deploy, Duration::from_secs(60))?;
+    ensure!(ok, "lpnav deploy --robot unitree failed:\n{deploy_log}");
+    let (_, standin_log) = finish(&mut standin, Duration::from_secs(30))?;
+    let (record_ok, record_log) = finish(&mut record, Duration::from_secs(30))?;
+    let r = bench.report("standin")?;
+    let logs = format!("{deploy_log}\n{standin_log}\n{record_log}");
+    // 5 s at 50 Hz, every command's CRC good by the SDK's own check.
+    ensure!(num(&r, "commands") >= 240.0, "{r}\n{logs}");
+    ensure!(num(&r, "bad_crc") == 0.0, "commands with a bad CRC: {r}");
+    ensure!(r["mode_machine_echoed"] == serde_json::json!([15]), "LowCmd must echo the robot's mode_machine: {r}");
+    // Upright on the backbone's commands alone (the gantry let go at the first).
+    ensure!(num(&r, "commanded_seconds") >= 4.5, "{r}\n{logs}");
+    ensure!(num(&r, "pelvis_height_min_commanded") > 0.6, "the G1 sagged or fell under the policy: {r}\n{logs}");
+    // The stand-in saw the loop answer its states (reserve[0] carries the tick).
+    ensure!(num(&r, "latency_samples") >= 240.0 && num(&r, "latency_ms_median") < 50.0, "{r}");
+    ensure!(deploy_log.contains("0 bad CRC") && deploy_log.contains("LowState received -> LowCmd written"), "{deploy_log}");
+    ensure!(num(&r, "damping_commands") >= 1.0, "the end of the run must leave the G1 in damping: {r}");
+
+    // Telemetry on the same keys as from the sim robot: `lpnav record` unchanged.
+    ensure!(record_ok, "lpnav record: {record_log}");
+    let contents = lpnav_telemetry::replay::read_recording(&mcap)?;
+    let key = "lpnav/g1/telemetry/state";
+    let n = contents.raw.iter().filter(|m| m.topic == key).count();
+    ensure!(n >= 200, "{n} telemetry messages on {key} in {}: {logs}", mcap.display());
+    ensure!(contents.per_topic.get(&format!("{key}/pose")).copied() == Some(n as u64), "{:?}", contents.per_topic);
+    Ok(())
+}
+
+#[test]
+fn a_standin_that_goes_silent_is_answered_with_damping_within_100_ms() -> Result<()> {
+    let bench = Bench::up()?;
+    let mut standin = bench.standin("standin", &["--duration", "7", "--stop-publishing-after", "4"])?;
+    std::thread::sleep(Duration::from_secs(1));
+    let mut deploy = bench.deploy("deploy", &["--duration", "30"])?;
+    let (ok, deploy_log) = finish(&mut deploy, Duration::from_secs(60))?;
+    let (_, standin_log) = finish(&mut standin, Duration::from_secs(30))?;
+    let r = bench.report("standin")?;
+    ensure!(!ok, "the deploy must stop when the robot goes silent:\n{deploy_log}");
+    ensure!(deploy_log.contains("nothing on rt/lowstate"), "the error names the topic:\n{deploy_log}");
+    let ms = num(&r, "first_damping_after_stop_ms");
+    ensure!(ms <= 100.0, "damping {ms} ms after the last LowState: {r}\n{deploy_log}\n{standin_log}");
+    ensure!(num(&r, "bad_crc") == 0.0, "{r}");
+    Ok(())
+}
+
+#[test]
+fn a_robot_that_is_not_a_29_dof_g1_is_refused_by_name_and_never_commanded() -> Result<()> {
+    let bench = Bench::up()?;
+    for (label, mode, motors, says) in
+        [("g1_23dof", "10", "23", "mode_machine 10: a 23-DoF G1"), ("unknown", "99", "29", "mode_machine 99, not a 29-DoF G1 variant")]
+    {
+        let mut standin = bench.standin(label, &["--duration", "5", "--mode-machine", mode, "--motors", motors])?;
+        std::thread::sleep(Duration::from_millis(500));
+        let mut deploy = bench.deploy(&format!("deploy-{label}"), &["--duration", "3"])?;
+        let (ok, deploy_log) = finish(&mut deploy, Duration::from_secs(60))?;
+        let _ = finish(&mut standin, Duration::from_secs(30))?;
+        let r = bench.report(label)?;
+        ensure!(!ok && deploy_log.contains(says), "{label}: the refusal must say `{says}`:\n{deploy_log}");
+        ensure!(num(&r, "commands") == 0.0, "{label}: a refused robot got commands: {r}");
+    }
+    Ok(())
+}
+

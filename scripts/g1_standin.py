@@ -222,7 +222,7 @@ class StandIn:
         substeps = max(1, round(0.002 / dt))
         tof_every = max(1, round(500 / (self.rays["update_hz"] if self.rays else 12.0)))
         start = time.monotonic()
-        tick, published, behind = 0, 0, 0
+        tick, published, behind, bad_states = 0, 0, 0, 0
         heights = []
         fell_at = None
         commanded_heights = []
@@ -252,7 +252,12 @@ class StandIn:
             if not silent:
                 self.published[tick] = time.monotonic()
                 self.published.pop(tick - 2000, None)
-                state_pub.Write(self.lowstate(tick))
+                state = self.lowstate(tick)
+                if a.bad_state_crc_every and tick % a.bad_state_crc_every == 0:
+                    # A corrupted frame on the wire: the deploy must drop it.
+                    state.crc ^= 0x1
+                    bad_states += 1
+                state_pub.Write(state)
                 published += 1
                 if tick % 5 == 0:
                     d = self.data
@@ -274,6 +279,7 @@ class StandIn:
         s.update(
             {
                 "states_published": published,
+                "states_with_bad_crc": bad_states,
                 "ticks": tick,
                 "ticks_late": behind,
                 "seconds": time.monotonic() - start,
@@ -308,6 +314,7 @@ def main():
     p.add_argument("--stop-publishing-after", type=float, help="go silent (keep listening) after this many seconds")
     p.add_argument("--mode-machine", type=int, default=15, help="reported G1 variant (11-16: 29-DoF, 4/10: 23-DoF)")
     p.add_argument("--motors", type=int, default=29, help="motors reported live (23 for a 23-DoF G1)")
+    p.add_argument("--bad-state-crc-every", type=int, default=0, help="publish every Nth LowState with a wrong CRC")
     p.add_argument("--report", help="write the JSON report here")
     StandIn(p.parse_args()).run()
 

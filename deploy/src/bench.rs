@@ -1,7 +1,8 @@
 //! `lpnav bench deploy`: the control loop's step time on one core (the full
 //! stack: read, goal, filter, observation, backbone inference, command,
 //! telemetry encode + publish; physics timed apart) and the
-//! publish-to-subscriber latency of telemetry on loopback.
+//! publish-to-subscriber latency of telemetry on loopback, and the DDS path
+//! of a real G1 ([`run_dds_bench`]).
 use crate::config::DeployConfig;
 use crate::goal::GoalSource;
 use crate::runtime::{JointTable, Runtime, RuntimeIo};
@@ -109,3 +110,125 @@ pub fn format_table(rows: &[BenchRow]) -> String {
     }
     s
 }
+
+/// `lpnav bench deploy`'s DDS rows: the path a real G1's state and command
+/// take through [`UnitreeRobot`](crate::UnitreeRobot), in one process on
+/// loopback. A robot-side participant writes a `LowState_` (tick = i) and
+/// waits for the `LowCmd_` answering it (`reserve[0]` = i); the deploy side
+/// reads the state and sends a fixed command, as the loop does minus the
+/// policy. Both sides poll every 20 us, which bounds the added error.
+pub fn run_dds_bench(rounds: usize, domain_id: u16) -> anyhow::Result<Vec<BenchRow>> {
+    use crate::robot::{JointCommand, Robot};
+    use crate::unitree::{lowcmd, lowstate_crc, LowCmd, LowState, LOWCMD_TOPIC, LOWCMD_TYPE, LOWSTATE_TOPIC, LOWSTATE_TYPE};
+    use crate::unitree_robot::{OdometryMsg, TofFrame, UnitreeConfig, UnitreeRobot, ODOMETRY_TYPE, TOF_TYPE};
+    use rustdds::{policy, DomainParticipant, QosPolicyBuilder, TopicKind};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+
+    let cfg = UnitreeConfig { domain_id, state_timeout_s: 10.0, connect_timeout_s: 20.0, ..Default::default() };
+    let robot_side = DomainParticipant::new(domain_id).map_err(|e| anyhow::anyhow!("DDS domain {domain_id}: {e:?}"))?;
+    let reliable = QosPolicyBuilder::new()
+        .reliability(policy::Reliability::Reliable { max_blocking_time: Duration::from_millis(5).into() })
+        .history(policy::History::KeepLast { depth: 1 })
+        .build();
+    let topic = |name: &str, ty: &str| {
+        robot_side.create_topic(name.into(), ty.into(), &reliable, TopicKind::NoKey).map_err(|e| anyhow::anyhow!("{name}: {e:?}"))
+    };
+    let publisher = robot_side.create_publisher(&reliable).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let subscriber = robot_side.create_subscriber(&reliable).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let states = publisher.create_datawriter_no_key_cdr::<LowState>(&topic(LOWSTATE_TOPIC, LOWSTATE_TYPE)?, None)?;
+    let tof = publisher.create_datawriter_no_key_cdr::<TofFrame>(&topic(&cfg.tof_topic, TOF_TYPE)?, None)?;
+    let odom = publisher.create_datawriter_no_key_cdr::<OdometryMsg>(&topic(&cfg.odometry_topic, ODOMETRY_TYPE)?, None)?;
+    let mut commands = subscriber.create_datareader_no_key_cdr::<LowCmd>(&topic(LOWCMD_TOPIC, LOWCMD_TYPE)?, None)?;
+    let mut state = LowState { mode_machine: 15, ..Default::default() };
+    let write_state = |state: &mut LowState, tick: u32| {
+        state.tick = tick;
+        state.imu_state.quaternion = [1.0, 0.0, 0.0, 0.0];
+        state.crc = lowstate_crc(state);
+        states.write(state.clone(), None).map_err(|e| anyhow::anyhow!("writing {LOWSTATE_TOPIC}: {e:?}"))
+    };
+
+    // Until the deploy side has connected, keep its three topics fed.
+    let connected = Arc::new(AtomicBool::new(false));
+    let deploy = {
+        let (cfg, connected) = (cfg.clone(), connected.clone());
+        std::thread::spawn(move || -> anyhow::Result<UnitreeRobot> {
+            let robot = UnitreeRobot::connect(&cfg, &Default::default())?;
+            connected.store(true, Ordering::SeqCst);
+            Ok(robot)
+        })
+    };
+    let mut tick = 0;
+    while !connected.load(Ordering::SeqCst) && !deploy.is_finished() {
+        tick += 1;
+        write_state(&mut state, tick)?;
+        let _ = tof.write(TofFrame { sequence: tick, ranges_m: [f32::INFINITY; 192] }, None);
+        let _ = odom.write(OdometryMsg { position: [0.0, 0.0, 0.78], lin_vel_body: [0.0; 3] }, None);
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let mut robot = deploy.join().map_err(|_| anyhow::anyhow!("the deploy side panicked"))??;
+
+    let n = crate::unitree::UNITREE_G1_MOTORS.len();
+    let command = JointCommand { q_target: vec![0.1; n], kp: vec![40.0; n], kd: vec![1.0; n] };
+    let poll = Duration::from_micros(20);
+    let mut round_trip = Vec::with_capacity(rounds);
+    let mut lost = 0;
+    for i in 0..rounds {
+        let tick = 1_000_000 + i as u32;
+        let sent = Instant::now();
+        write_state(&mut state, tick)?;
+        let deadline = sent + Duration::from_millis(200);
+        // The deploy side: the newest state, then the command answering it.
+        let mut answered = false;
+        while Instant::now() < deadline {
+            let _ = robot.read_state()?;
+            if robot.mode_machine() == 15 && robot.last_tick() == Some(tick) {
+                robot.send(&command)?;
+                answered = true;
+                break;
+            }
+            std::thread::sleep(poll);
+        }
+        // The robot side: the LowCmd carrying this tick.
+        let mut received = false;
+        while answered && Instant::now() < deadline {
+            if let Ok(Some(s)) = commands.take_next_sample() {
+                if s.value().reserve[0] == tick {
+                    round_trip.push(sent.elapsed().as_secs_f32() * 1e6);
+                    received = true;
+                    break;
+                }
+                continue;
+            }
+            std::thread::sleep(poll);
+        }
+        if !received {
+            lost += 1;
+        }
+    }
+    // The CPU parts of the path alone.
+    let mut crc = Vec::with_capacity(rounds);
+    let mut encode = Vec::with_capacity(rounds);
+    for i in 0..rounds {
+        let t = Instant::now();
+        std::hint::black_box(lowstate_crc(std::hint::black_box(&state)));
+        crc.push(t.elapsed().as_secs_f32() * 1e6);
+        let t = Instant::now();
+        std::hint::black_box(lowcmd(&command, 15, i as u32)?);
+        encode.push(t.elapsed().as_secs_f32() * 1e6);
+    }
+    let row = |what: &str, v: &[f32], note: String| {
+        let q = Quantiles::of(v);
+        BenchRow { what: what.into(), median_us: q.median, p99_us: q.p99, worst_us: q.worst, note }
+    };
+    Ok(vec![
+        row(
+            "DDS LowState -> LowCmd trip",
+            &round_trip,
+            format!("{} rounds on loopback, {lost} lost, RustDDS both ends, 20 us polling", round_trip.len()),
+        ),
+        row("LowState CRC check", &crc, "unitree_hg LowState_, 2092 bytes".into()),
+        row("LowCmd build + CRC", &encode, "29 motors, 1004 bytes".into()),
+    ])
+}
+

@@ -173,24 +173,18 @@ impl Default for LowState {
     }
 }
 
-/// Unitree's `crc32_core`: CRC-32 (polynomial 0x04C11DB7, initial value
-/// all ones, no reflection, no final xor) over 32-bit little-endian words.
+/// Unitree's `crc32_core` over 32-bit words. Its bit loop (shift, xor the
+/// polynomial on a set top bit, xor it again on a set data bit) is
+/// CRC-32/MPEG-2 (polynomial 0x04C11DB7, initial value all ones, no
+/// reflection, no final xor) over each word's bits from the top: the `crc`
+/// crate's table-driven CRC_32_MPEG_2 over the words' big-endian bytes.
 pub fn crc32_core(words: impl IntoIterator<Item = u32>) -> u32 {
-    const POLY: u32 = 0x04c1_1db7;
-    let mut crc = u32::MAX;
+    const MPEG_2: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_MPEG_2);
+    let mut digest = MPEG_2.digest();
     for word in words {
-        for bit in (0..32).rev() {
-            let top = crc & 0x8000_0000 != 0;
-            crc <<= 1;
-            if top {
-                crc ^= POLY;
-            }
-            if (word >> bit) & 1 != 0 {
-                crc ^= POLY;
-            }
-        }
+        digest.update(&word.to_be_bytes());
     }
-    crc
+    digest.finalize()
 }
 
 /// Bytes of a message in the SDK's C struct layout (natural alignment,

@@ -278,6 +278,11 @@ impl UnitreeRobot {
         self.latest.as_ref().map_or(0, |(s, _)| s.mode_machine)
     }
 
+    /// The `tick` of the newest valid `LowState_`.
+    pub fn last_tick(&self) -> Option<u32> {
+        self.latest.as_ref().map(|(s, _)| s.tick)
+    }
+
     pub fn counters(&self) -> UnitreeCounters {
         self.counters
     }

@@ -111,7 +111,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     if args.what == "deploy" {
         let steps = (args.seconds * 50.0).round().max(50.0) as usize;
-        let rows = lpnav_deploy::bench::run_bench(steps, steps, 50.0)?;
+        let mut rows = lpnav_deploy::bench::run_bench(steps, steps, 50.0)?;
+        rows.extend(lpnav_deploy::bench::run_dds_bench(steps, 77)?);
         print!("{}", lpnav_deploy::bench::format_table(&rows));
         return Ok(());
     }

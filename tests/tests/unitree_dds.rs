@@ -12,6 +12,11 @@ use std::time::Duration;
 
 const DRIVER: &str = env!("CARGO_BIN_EXE_lpnav-driver");
 
+/// One bench at a time: a stand-in stepping MuJoCo at 500 Hz in Python is
+/// most of a core, and three at once on a 2-core machine slow each robot's
+/// clock below what the tests measure.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn standin_python() -> Result<PathBuf> {
     let python = lpnav_tests::repo_root().join(".deps/unitree-venv/bin/python");
     ensure!(python.is_file(), "{} is missing: run LPNAV_PYTHON=1 scripts/setup.sh", python.display());
@@ -101,28 +106,31 @@ fn finish(proc: &mut Proc, within: Duration) -> Result<(bool, String)> {
 
 #[test]
 fn deploy_holds_the_standin_g1_upright_over_dds_with_valid_crcs_and_telemetry_on_the_usual_keys() -> Result<()> {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let bench = Bench::up()?;
-    let mut standin = bench.standin("standin", &["--duration", "11"])?;
+    let mut standin = bench.standin("standin", &["--duration", "14"])?;
     let mcap = bench.path("g1.mcap");
     let mut record =
-        bench.cluster.spawn("g1", "record", DRIVER, &["record".into(), mcap.display().to_string(), "--duration".into(), "9".into()])?;
+        bench.cluster.spawn("g1", "record", DRIVER, &["record".into(), mcap.display().to_string(), "--duration".into(), "11".into()])?;
     std::thread::sleep(Duration::from_secs(1));
-    let mut deploy = bench.deploy("deploy", &["--duration", "5"])?;
+    // 8 s of wall time: the stand-in's robot clock runs slower than the wall
+    // on a loaded machine, and the test wants 5 s of robot time commanded.
+    let mut deploy = bench.deploy("deploy", &["--duration", "8"])?;
     let (ok, deploy_log) = finish(&mut deploy, Duration::from_secs(60))?;
     ensure!(ok, "lpnav deploy --robot unitree failed:\n{deploy_log}");
     let (_, standin_log) = finish(&mut standin, Duration::from_secs(30))?;
     let (record_ok, record_log) = finish(&mut record, Duration::from_secs(30))?;
     let r = bench.report("standin")?;
     let logs = format!("{deploy_log}\n{standin_log}\n{record_log}");
-    // 5 s at 50 Hz, every command's CRC good by the SDK's own check.
-    ensure!(num(&r, "commands") >= 240.0, "{r}\n{logs}");
+    // 8 s at 50 Hz, every command's CRC good by the SDK's own check.
+    ensure!(num(&r, "commands") >= 380.0, "{r}\n{logs}");
     ensure!(num(&r, "bad_crc") == 0.0, "commands with a bad CRC: {r}");
     ensure!(r["mode_machine_echoed"] == serde_json::json!([15]), "LowCmd must echo the robot's mode_machine: {r}");
     // Upright on the backbone's commands alone (the gantry let go at the first).
-    ensure!(num(&r, "commanded_seconds") >= 4.5, "{r}\n{logs}");
+    ensure!(num(&r, "commanded_seconds") >= 5.0, "5 s of robot time under the policy: {r}\n{logs}");
     ensure!(num(&r, "pelvis_height_min_commanded") > 0.6, "the G1 sagged or fell under the policy: {r}\n{logs}");
     // The stand-in saw the loop answer its states (reserve[0] carries the tick).
-    ensure!(num(&r, "latency_samples") >= 240.0 && num(&r, "latency_ms_median") < 50.0, "{r}");
+    ensure!(num(&r, "latency_samples") >= 380.0 && num(&r, "latency_ms_median") < 50.0, "{r}");
     ensure!(deploy_log.contains("0 bad CRC") && deploy_log.contains("LowState received -> LowCmd written"), "{deploy_log}");
     ensure!(num(&r, "damping_commands") >= 1.0, "the end of the run must leave the G1 in damping: {r}");
 
@@ -138,8 +146,11 @@ fn deploy_holds_the_standin_g1_upright_over_dds_with_valid_crcs_and_telemetry_on
 
 #[test]
 fn a_standin_that_goes_silent_is_answered_with_damping_within_100_ms() -> Result<()> {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let bench = Bench::up()?;
-    let mut standin = bench.standin("standin", &["--duration", "7", "--stop-publishing-after", "4"])?;
+    // Every 50th state corrupted on the way: dropped by the deploy, which runs on.
+    let mut standin =
+        bench.standin("standin", &["--duration", "7", "--stop-publishing-after", "4", "--bad-state-crc-every", "50"])?;
     std::thread::sleep(Duration::from_secs(1));
     let mut deploy = bench.deploy("deploy", &["--duration", "30"])?;
     let (ok, deploy_log) = finish(&mut deploy, Duration::from_secs(60))?;
@@ -150,11 +161,17 @@ fn a_standin_that_goes_silent_is_answered_with_damping_within_100_ms() -> Result
     let ms = num(&r, "first_damping_after_stop_ms");
     ensure!(ms <= 100.0, "damping {ms} ms after the last LowState: {r}\n{deploy_log}\n{standin_log}");
     ensure!(num(&r, "bad_crc") == 0.0, "{r}");
+    let dropped = deploy_log
+        .lines()
+        .find_map(|l| l.split("LowStates (").nth(1)?.split(' ').next()?.parse::<u64>().ok())
+        .with_context(|| format!("the link summary counts bad-CRC states:\n{deploy_log}"))?;
+    ensure!(dropped >= 10 && num(&r, "commanded_seconds") >= 2.0, "{dropped} bad-CRC states dropped: {r}\n{deploy_log}");
     Ok(())
 }
 
 #[test]
 fn a_robot_that_is_not_a_29_dof_g1_is_refused_by_name_and_never_commanded() -> Result<()> {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let bench = Bench::up()?;
     for (label, mode, motors, says) in
         [("g1_23dof", "10", "23", "mode_machine 10: a 23-DoF G1"), ("unknown", "99", "29", "mode_machine 99, not a 29-DoF G1 variant")]

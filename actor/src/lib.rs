@@ -56,6 +56,12 @@ pub struct ActorConfig {
     /// actor goes on with the weights it has (the learner may have dropped
     /// the chunk, or restarted).
     pub weights_wait_s: f32,
+    /// While waiting for new weights, ask the learner's latest-value
+    /// queryable this often, s. Weights broadcasts are droppable (a dead
+    /// host's link must not hold the router), so one can be missed; 10 s is
+    /// past a learner update on this kind of machine, so a healthy run
+    /// rarely fetches what it is about to receive anyway.
+    pub weights_refetch_s: f32,
     /// In `wait_for_weights` mode, how many chunks the actor may run ahead
     /// of the weights they produce. 0: after each chunk, wait for the
     /// weights trained on it (lag 0, actor and learner take turns). 1:
@@ -105,6 +111,7 @@ impl Default for ActorConfig {
             policy: "backbone".into(),
             wait_for_weights: true,
             weights_wait_s: 30.0,
+            weights_refetch_s: 10.0,
             policy_lag: 0,
         }
     }
@@ -133,7 +140,11 @@ impl ActorConfig {
                 format!("{} x {}: at most 65536 each", self.num_envs, self.steps_per_chunk),
             );
         }
-        for (field, s) in [("weights_timeout_s", self.weights_timeout_s), ("weights_wait_s", self.weights_wait_s)] {
+        for (field, s) in [
+            ("weights_timeout_s", self.weights_timeout_s),
+            ("weights_wait_s", self.weights_wait_s),
+            ("weights_refetch_s", self.weights_refetch_s),
+        ] {
             if !(s.is_finite() && s > 0.0 && s <= MAX_TIMEOUT_S) {
                 return bad(
                     field,
@@ -187,6 +198,9 @@ pub struct ActorSummary {
     /// it within the epoch (duplicates included), or an older epoch (a
     /// replaced learner still broadcasting).
     pub stale_weights: u64,
+    /// Weights taken by query while waiting: their broadcast never came
+    /// (dropped on a congested or dead link, or lost in a reconnect).
+    pub weights_refetched: u64,
     /// The weights subscriber's counters: undecodable messages by class,
     /// envelopes of another run, sequence gaps and restarts.
     pub weights_stream: lpnav_bus::SubscriberStats,
@@ -298,6 +312,8 @@ pub fn run_actor(
         let wait_until = required.map(|_| Instant::now() + Duration::from_secs_f32(cfg.weights_wait_s));
         let behind = |have: u64| required.is_some_and(|r| have < r);
         let mut followed_new_learner = false;
+        let refetch_every = Duration::from_secs_f32(cfg.weights_refetch_s);
+        let mut next_fetch = Instant::now() + refetch_every;
         loop {
             let next = match wait_until {
                 Some(deadline) if behind(summary.weights_version) => {
@@ -305,7 +321,31 @@ pub fn run_actor(
                     if left.is_zero() || stop.load(Ordering::Relaxed) {
                         break;
                     }
-                    weights_sub.recv_timeout(left.min(Duration::from_millis(100)))?
+                    if Instant::now() >= next_fetch {
+                        // A dropped broadcast: take the newest from the learner.
+                        next_fetch = Instant::now() + refetch_every;
+                        let fetched = bus.fetch_latest::<WeightsUpdate>(&keys.weights(&cfg.policy), Duration::from_millis(500))?;
+                        if let Some(c) =
+                            bus.fetch_latest::<CurriculumUpdate>(&keys.curriculum(&cfg.policy), Duration::from_millis(500))?
+                        {
+                            adopt_curriculum(&mut envs, &c.message, &mut summary, actor_id);
+                        }
+                        let newer = |w: &&lpnav_proto::envelope::Envelope<WeightsUpdate>| {
+                            w.message.learner_epoch > summary.learner_epoch
+                                || (w.message.learner_epoch == summary.learner_epoch
+                                    && w.message.version > summary.weights_version)
+                        };
+                        match fetched.as_ref().filter(newer) {
+                            Some(_) => {
+                                summary.weights_refetched += 1;
+                                fetched
+                            }
+                            None => None,
+                        }
+                    } else {
+                        let until_fetch = next_fetch.saturating_duration_since(Instant::now());
+                        weights_sub.recv_timeout(left.min(until_fetch).min(Duration::from_millis(100)))?
+                    }
                 }
                 _ => weights_sub.try_recv()?,
             };

@@ -195,7 +195,7 @@ impl Bus {
     }
 
     pub fn raw_publisher(&self, key: &str) -> Result<RawPublisher, BusError> {
-        RawPublisher::declare(&self.session, key, Arc::clone(&self.large_messages))
+        RawPublisher::declare(&self.session, key, Arc::clone(&self.large_messages), zenoh::qos::CongestionControl::Block)
     }
 
     /// Typed subscription with Zenoh's default queue (256 messages).
@@ -250,8 +250,16 @@ impl Bus {
     }
 
     /// A publisher on `key` that also serves its newest message to queries.
+    ///
+    /// Its puts are droppable (`CongestionControl::Drop`) where every other
+    /// publisher blocks: a newer value supersedes an older one, and a reader
+    /// that missed one fetches the newest with [`Bus::fetch_latest`]. A
+    /// blocking put towards a host whose link is dead held a router's
+    /// forwarding of everything else for `wait_before_close` (60 s): the
+    /// learner's weights to a dead actor stalled the live ones (issue 16).
     pub fn latest_publisher<M: WireMessage>(&self, key: &str) -> Result<LatestPublisher<M>, BusError> {
-        LatestPublisher::declare(&self.session, self.publisher(key)?)
+        let raw = RawPublisher::declare(&self.session, key, Arc::clone(&self.large_messages), zenoh::qos::CongestionControl::Drop)?;
+        LatestPublisher::declare(&self.session, Publisher::new(raw, &self.config.run_id, &self.config.sender_id))
     }
 
     /// Asks the latest-value servers on `key_expr` for their value; the newest

@@ -195,10 +195,15 @@ pub struct RawPublisher {
 }
 
 impl RawPublisher {
-    pub(crate) fn declare(session: &zenoh::Session, key: &str, pool: Arc<LargeMessagePool>) -> Result<Self, BusError> {
+    pub(crate) fn declare(
+        session: &zenoh::Session,
+        key: &str,
+        pool: Arc<LargeMessagePool>,
+        congestion: zenoh::qos::CongestionControl,
+    ) -> Result<Self, BusError> {
         let publisher = session
             .declare_publisher(key.to_string())
-            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .congestion_control(congestion)
             .wait()
             .map_err(|e| BusError::Declare { what: "publisher", key: key.into(), reason: e.to_string() })?;
         Ok(Self { publisher, key: key.into(), pool })

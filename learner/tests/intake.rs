@@ -9,7 +9,6 @@ use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig, PolicyDims};
 use lpnav_ppo::PpoConfig;
 use lpnav_proto::keys::AliveRole;
 use lpnav_proto::messages::{TrajectoryChunk, WeightsUpdate};
-use lpnav_proto::F32Array;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -26,35 +25,7 @@ fn dims() -> PolicyDims {
 
 /// A chunk of the backbone's widths with plain finite values.
 fn chunk(actor: &str, epoch: u64, version: u64, d: PolicyDims) -> TrajectoryChunk {
-    let (t, n) = (STEPS, ENVS);
-    let (o, c, a) = (d.obs as u32, d.critic_obs as u32, d.action as u32);
-    let fill = |shape: &[u32], v: f32| {
-        let len: usize = shape.iter().map(|&x| x as usize).product();
-        F32Array::new(
-            shape.to_vec(),
-            (0..len).map(|i| v + (i % 7) as f32 * 0.01).collect(),
-        )
-    };
-    TrajectoryChunk {
-        actor_id: actor.into(),
-        policy_version: version,
-        learner_epoch: epoch,
-        num_envs: n,
-        num_steps: t,
-        critic_shared_prefix: 0,
-        obs: fill(&[t, n, o], 0.1),
-        critic_obs: fill(&[t, n, c], 0.1),
-        actions: fill(&[t, n, a], 0.0),
-        log_probs: fill(&[t, n], -30.0),
-        action_mean: fill(&[t, n, a], 0.0),
-        action_std: fill(&[a], 1.0),
-        values: F32Array::zeros(&[0]),
-        rewards: fill(&[t, n], 0.1),
-        dones: F32Array::zeros(&[t, n]),
-        timeouts: F32Array::zeros(&[t, n]),
-        timeout_critic_obs: F32Array::zeros(&[0, c]),
-        last_critic_obs: fill(&[n, c], 0.1),
-    }
+    TrajectoryChunk::filled(actor, epoch, version, STEPS, ENVS, [d.obs as u32, d.critic_obs as u32, d.action as u32])
 }
 
 /// Decodes fine (consistent shapes) but has the wrong observation width.

@@ -280,13 +280,14 @@ pub fn actor(args: ActorArgs) -> Result<()> {
     let bus = Bus::open(&args.net.bus(&file.run.name).with_sender(&args.actor_id)).context("opening the Zenoh session")?;
     let s = run_actor(&bus, &args.actor_id, &file.env, &file.actor, &file.model, &stop)?;
     eprintln!(
-        "actor {}: {} chunks, {} env steps, {} episodes, weights v{} ({} updates, {} refused), curriculum v_max {} m/s ({} updates, {} refused)",
+        "actor {}: {} chunks, {} env steps, {} episodes, weights v{} ({} updates, {} by query, {} refused), curriculum v_max {} m/s ({} updates, {} refused)",
         args.actor_id,
         s.chunks,
         s.env_steps,
         s.episodes,
         s.weights_version,
         s.weights_updates,
+        s.weights_refetched,
         s.rejected_weights,
         s.curriculum_v_max,
         s.curriculum_updates,

@@ -68,6 +68,39 @@ pub struct TrajectoryChunk {
 }
 
 impl TrajectoryChunk {
+    /// A well-formed chunk of `steps` x `envs` with the given widths and
+    /// small finite values (observations 0.1.., actions 0, log-probs -30,
+    /// rewards 0.1.., no episode ends): for tests and benchmarks that need a
+    /// chunk the learner takes, not a recorded one.
+    pub fn filled(actor_id: &str, learner_epoch: u64, policy_version: u64, steps: u32, envs: u32, widths: [u32; 3]) -> Self {
+        let (t, n) = (steps, envs);
+        let [o, c, a] = widths;
+        let fill = |shape: &[u32], v: f32| {
+            let len: usize = shape.iter().map(|&x| x as usize).product();
+            F32Array::new(shape.to_vec(), (0..len).map(|i| v + (i % 7) as f32 * 0.01).collect())
+        };
+        TrajectoryChunk {
+            actor_id: actor_id.into(),
+            policy_version,
+            learner_epoch,
+            num_envs: n,
+            num_steps: t,
+            critic_shared_prefix: 0,
+            obs: fill(&[t, n, o], 0.1),
+            critic_obs: fill(&[t, n, c], 0.1),
+            actions: fill(&[t, n, a], 0.0),
+            log_probs: fill(&[t, n], -30.0),
+            action_mean: fill(&[t, n, a], 0.0),
+            action_std: fill(&[a], 1.0),
+            values: F32Array::zeros(&[0]),
+            rewards: fill(&[t, n], 0.1),
+            dones: F32Array::zeros(&[t, n]),
+            timeouts: F32Array::zeros(&[t, n]),
+            timeout_critic_obs: F32Array::zeros(&[0, c]),
+            last_critic_obs: fill(&[n, c], 0.1),
+        }
+    }
+
     /// Observation, (whole) critic and action widths implied by the shapes.
     pub fn dims(&self) -> (usize, usize, usize) {
         let last = |a: &F32Array| a.shape.last().copied().unwrap_or(0) as usize;

@@ -52,35 +52,7 @@ fn backbone_cfg() -> BackboneConfig {
 }
 
 fn chunk(epoch: u64, version: u64, d: PolicyDims) -> TrajectoryChunk {
-    let (t, n) = (4u32, 2u32);
-    let (o, c, a) = (d.obs as u32, d.critic_obs as u32, d.action as u32);
-    let fill = |shape: &[u32], v: f32| {
-        let len: usize = shape.iter().map(|&x| x as usize).product();
-        F32Array::new(
-            shape.to_vec(),
-            (0..len).map(|i| v + (i % 5) as f32 * 0.01).collect(),
-        )
-    };
-    TrajectoryChunk {
-        actor_id: "evil".into(),
-        policy_version: version,
-        learner_epoch: epoch,
-        num_envs: n,
-        num_steps: t,
-        critic_shared_prefix: 0,
-        obs: fill(&[t, n, o], 0.1),
-        critic_obs: fill(&[t, n, c], 0.1),
-        actions: fill(&[t, n, a], 0.0),
-        log_probs: fill(&[t, n], -30.0),
-        action_mean: fill(&[t, n, a], 0.0),
-        action_std: fill(&[a], 1.0),
-        values: F32Array::zeros(&[0]),
-        rewards: fill(&[t, n], 0.1),
-        dones: F32Array::zeros(&[t, n]),
-        timeouts: F32Array::zeros(&[t, n]),
-        timeout_critic_obs: F32Array::zeros(&[0, c]),
-        last_critic_obs: fill(&[n, c], 0.1),
-    }
+    TrajectoryChunk::filled("evil", epoch, version, 4, 2, [d.obs as u32, d.critic_obs as u32, d.action as u32])
 }
 
 /// The next chunk `accept` takes (others are skipped), within 180 s.

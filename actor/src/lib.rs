@@ -314,22 +314,23 @@ pub fn run_actor(
         let mut followed_new_learner = false;
         let refetch_every = Duration::from_secs_f32(cfg.weights_refetch_s);
         let mut next_fetch = Instant::now() + refetch_every;
+        let mut fetched_on_timeout = false;
         loop {
             let next = match wait_until {
                 Some(deadline) if behind(summary.weights_version) => {
                     let left = deadline.saturating_duration_since(Instant::now());
-                    if left.is_zero() || stop.load(Ordering::Relaxed) {
+                    if stop.load(Ordering::Relaxed) || (left.is_zero() && fetched_on_timeout) {
                         break;
                     }
-                    if Instant::now() >= next_fetch {
-                        // A dropped broadcast: take the newest from the learner.
+                    // Ask the learner when the wait is long, and once more
+                    // when it times out: the broadcast may have been dropped,
+                    // or a resumed learner's first one missed while its
+                    // routes were forming (the actor would then go on with
+                    // the old learner's weights, whose chunks it refuses).
+                    if Instant::now() >= next_fetch || left.is_zero() {
+                        fetched_on_timeout |= left.is_zero();
                         next_fetch = Instant::now() + refetch_every;
                         let fetched = bus.fetch_latest::<WeightsUpdate>(&keys.weights(&cfg.policy), Duration::from_millis(500))?;
-                        if let Some(c) =
-                            bus.fetch_latest::<CurriculumUpdate>(&keys.curriculum(&cfg.policy), Duration::from_millis(500))?
-                        {
-                            adopt_curriculum(&mut envs, &c.message, &mut summary, actor_id);
-                        }
                         let newer = |w: &&lpnav_proto::envelope::Envelope<WeightsUpdate>| {
                             w.message.learner_epoch > summary.learner_epoch
                                 || (w.message.learner_epoch == summary.learner_epoch
@@ -338,6 +339,12 @@ pub fn run_actor(
                         match fetched.as_ref().filter(newer) {
                             Some(_) => {
                                 summary.weights_refetched += 1;
+                                // Whatever dropped the weights may have dropped a curriculum step too.
+                                if let Some(c) = bus
+                                    .fetch_latest::<CurriculumUpdate>(&keys.curriculum(&cfg.policy), Duration::from_millis(500))?
+                                {
+                                    adopt_curriculum(&mut envs, &c.message, &mut summary, actor_id);
+                                }
                                 fetched
                             }
                             None => None,

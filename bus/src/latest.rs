@@ -105,6 +105,13 @@ fn reply_payloads(replies: &FifoChannelHandler<Reply>) -> Vec<Vec<u8>> {
     replies.iter().filter_map(|r| r.result().ok().map(|s| s.payload().to_bytes().into_owned())).collect()
 }
 
+/// Queries for the latest value, and so their replies (Zenoh gives a reply
+/// its query's congestion control), are droppable: a query from a host whose
+/// link is dead blocked the asking thread, and a multi-MB reply towards it
+/// would hold a router's forwarding, for `wait_before_close` (60 s). A lost
+/// answer is asked again.
+const QUERY_CONGESTION: zenoh::qos::CongestionControl = zenoh::qos::CongestionControl::Drop;
+
 pub(crate) fn fetch_latest<M: WireMessage>(
     session: &zenoh::Session,
     key_expr: &str,
@@ -112,6 +119,7 @@ pub(crate) fn fetch_latest<M: WireMessage>(
 ) -> Result<Option<Envelope<M>>, BusError> {
     let replies = session
         .get(key_expr.to_string())
+        .congestion_control(QUERY_CONGESTION)
         .timeout(timeout)
         .wait()
         .map_err(|e| BusError::Query { key: key_expr.into(), reason: e.to_string() })?;
@@ -125,6 +133,7 @@ pub(crate) async fn fetch_latest_async<M: WireMessage>(
 ) -> Result<Option<Envelope<M>>, BusError> {
     let replies = session
         .get(key_expr.to_string())
+        .congestion_control(QUERY_CONGESTION)
         .timeout(timeout)
         .await
         .map_err(|e| BusError::Query { key: key_expr.into(), reason: e.to_string() })?;

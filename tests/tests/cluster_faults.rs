@@ -280,10 +280,10 @@ fn faults() -> Result<()> {
     run.cluster.link("actor1", true)?;
     let up_at = Instant::now();
     let (v1_down, _) = observed_version(&observer, "actor1");
-    // A put that was blocked on the dead link is released only after the
-    // client config's `wait_before_close` (60 s, so that a slow learner's
-    // back-pressure never closes a link); the session then reconnects
-    // within its retry period (<= 4 s).
+    // Weights towards the dead link are droppable (held at most 2 s per
+    // message, then dropped); the actor's session reconnects within its
+    // retry period and takes the next broadcast, or asks the learner's
+    // latest-value queryable when it waited `weights_refetch_s` for one.
     let rejoined = wait_for(
         "actor1 to take new weights after its link came back",
         Duration::from_secs(180),
@@ -380,7 +380,7 @@ fn faults() -> Result<()> {
             "an actor ended on weights v{v}, not the resumed learner's (> {killed_at}):\n{out}"
         );
         ensure!(
-            out.contains("updates, 0 refused), curriculum"),
+            out.contains(" 0 refused), curriculum"),
             "an actor refused weights:\n{out}"
         );
     }

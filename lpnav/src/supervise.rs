@@ -89,10 +89,17 @@ impl Children {
     pub fn spawn_program(&mut self, name: &str, program: &Path, args: &[String]) -> Result<u32> {
         let mut cmd = Command::new(program);
         cmd.args(args);
-        // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
+        // SAFETY: prctl and signal are async-signal-safe; nothing else runs
+        // between fork and exec.
         unsafe {
             cmd.pre_exec(|| {
                 libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGINT as libc::c_ulong);
+                // Children are stopped with SIGINT. Started from a background
+                // job of a non-interactive shell (`nohup lpnav train ... &`),
+                // this process inherits SIGINT ignored and would pass that on:
+                // a child would then sit out the stop timeout and be killed
+                // (a CI run launched that way failed on it).
+                libc::signal(libc::SIGINT, libc::SIG_DFL);
                 Ok(())
             });
         }

@@ -163,6 +163,24 @@ if [ ${#missing_pkgs[@]} -gt 0 ]; then
   fi
 fi
 
+# A venv at $1 holding exactly the hash-pinned wheels of requirements file
+# $2 (described as $3), rebuilt only when that list changes; $4 is an
+# import line that must work in it.
+pinned_venv() {
+  local venv=$1 req=$2 what=$3 check=$4 want
+  want=$(sha256sum "$req" | cut -d' ' -f1)
+  if [ ! -f "$venv/.lpnav-stamp" ] || [ "$(cat "$venv/.lpnav-stamp")" != "$want" ]; then
+    log "creating the $what"
+    rm -rf "$venv"
+    "$PY" -m venv "$venv"
+    "$venv/bin/pip" install -q --no-deps --require-hashes --only-binary=:all: -r "$req"
+    "$venv/bin/python" -c "$check" >&2
+    echo "$want" >"$venv/.lpnav-stamp"
+  else
+    log "$what: cached"
+  fi
+}
+
 # --- Python venv for the telemetry client example ----------------------------
 if [ "${LPNAV_PYTHON:-0}" = "1" ]; then
   PYVENV="$DEPS/pyvenv"
@@ -185,16 +203,7 @@ PyYAML==6.0.5 --hash=sha256:de71486f7196b2a0300b1df9688baefd98f4795ef18d9b67d0b2
 websockets==17.4 --hash=sha256:cebad8f4796248b91fc2168515e507e5cb6b663a32befd09f3b1e7920acdcb1a
 protobuf==7.37.0 --hash=sha256:b711b8fea9ed92527a2239b1fc22b6f70a05ef1d58ff602d4698e35f10b271c7
 REQ
-  want=$(sha256sum "$PYREQ" | cut -d' ' -f1)
-  if [ ! -f "$PYVENV/.lpnav-stamp" ] || [ "$(cat "$PYVENV/.lpnav-stamp")" != "$want" ]; then
-    log "creating python venv (eclipse-zenoh, mcap, onnxruntime, websockets, protobuf)"
-    rm -rf "$PYVENV"
-    "$PY" -m venv "$PYVENV"
-    "$PYVENV/bin/pip" install -q --no-deps --require-hashes --only-binary=:all: -r "$PYREQ"
-    echo "$want" >"$PYVENV/.lpnav-stamp"
-  else
-    log "python venv: cached"
-  fi
+  pinned_venv "$PYVENV" "$PYREQ" "python venv (eclipse-zenoh, mcap, onnxruntime, websockets, protobuf)" "import zenoh, mcap, onnxruntime"
 fi
 
 # --- Python venv of the G1 stand-in (Unitree's SDK over CycloneDDS) ----------
@@ -215,17 +224,7 @@ mujoco==4.0.0 --hash=sha256:693a48af2b683c8613f750be66c69a3262014becb0f08674730c
 mujoco-core==4.0.0 --hash=sha256:885bd9b9cc0a6b5ba1114923eb954027652a6a0c115fa46b3218b83bae72ac4f
 numpy==2.4.6 --hash=sha256:89cd468399cfd2504718f0ba50e410dca55a170b61a02ad92bb18c8a65186e93
 REQ
-  want=$(sha256sum "$UNITREE_REQ" | cut -d' ' -f1)
-  if [ ! -f "$UNITREE_VENV/.lpnav-stamp" ] || [ "$(cat "$UNITREE_VENV/.lpnav-stamp")" != "$want" ]; then
-    log "creating the G1 stand-in's python venv (unitree_sdk2py, cyclonedds, mujoco)"
-    rm -rf "$UNITREE_VENV"
-    "$PY" -m venv "$UNITREE_VENV"
-    "$UNITREE_VENV/bin/pip" install -q --no-deps --require-hashes --only-binary=:all: -r "$UNITREE_REQ"
-    "$UNITREE_VENV/bin/python" -c "import mujoco, cyclonedds, unitree_sdk2py.utils.crc" >&2
-    echo "$want" >"$UNITREE_VENV/.lpnav-stamp"
-  else
-    log "G1 stand-in venv: cached"
-  fi
+  pinned_venv "$UNITREE_VENV" "$UNITREE_REQ" "G1 stand-in venv (unitree_sdk2py, cyclonedds, mujoco)" "import mujoco, cyclonedds, unitree_sdk2py.utils.crc"
 fi
 
 log "ready: MuJoCo $MJ_DIR, libtorch $(readlink "$DEPS/libtorch"), G1 $G1_DIR"

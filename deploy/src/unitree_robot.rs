@@ -176,6 +176,23 @@ pub struct UnitreeRobot {
     _participant: DomainParticipant,
 }
 
+/// Every sample waiting on `reader`, oldest first, at most `limit` (a flood
+/// cannot keep the loop here); samples DDS could not decode are counted.
+fn take_waiting<T: 'static>(reader: &mut Reader<T>, limit: usize, malformed: &mut u64) -> Vec<T>
+where
+    T: serde::de::DeserializeOwned,
+{
+    let mut taken = Vec::new();
+    for _ in 0..limit {
+        match reader.take_next_sample() {
+            Ok(Some(sample)) => taken.push(sample.into_value()),
+            Ok(None) => break,
+            Err(_) => *malformed += 1,
+        }
+    }
+    taken
+}
+
 fn setup(reason: impl Into<String>) -> RobotError {
     RobotError::Setup { robot: "g1".into(), reason: reason.into() }
 }
@@ -293,57 +310,41 @@ impl UnitreeRobot {
     }
 
     /// Takes every waiting `LowState_`; keeps the newest whose CRC holds.
+    /// Every one is checked, so each corrupted state is counted.
     fn drain_states(&mut self) -> Result<(), RobotError> {
-        // Bounded: a flood cannot keep the loop here.
-        for _ in 0..1024 {
-            match self.states.take_next_sample() {
-                Ok(Some(sample)) => {
-                    let state = sample.into_value();
-                    if lowstate_crc(&state) != state.crc {
-                        self.counters.bad_crc_states += 1;
-                        continue;
-                    }
-                    check_robot_variant(state.mode_machine, &self.cfg.accepted_mode_machines).map_err(setup)?;
-                    self.counters.states += 1;
-                    self.latest = Some((state, Instant::now()));
-                }
-                Ok(None) => break,
-                Err(_) => self.counters.malformed += 1,
+        for state in take_waiting(&mut self.states, 1024, &mut self.counters.malformed) {
+            if lowstate_crc(&state) != state.crc {
+                self.counters.bad_crc_states += 1;
+                continue;
             }
+            check_robot_variant(state.mode_machine, &self.cfg.accepted_mode_machines).map_err(setup)?;
+            self.counters.states += 1;
+            self.latest = Some((state, Instant::now()));
         }
         Ok(())
     }
 
     fn drain_sensors(&mut self) {
-        for _ in 0..256 {
-            match self.tof.take_next_sample() {
-                Ok(Some(sample)) => {
-                    let frame = sample.into_value();
-                    if self.last_tof_sequence == Some(frame.sequence) {
-                        continue;
-                    }
-                    self.last_tof_sequence = Some(frame.sequence);
-                    self.counters.tof_frames += 1;
-                    for (out, d) in self.rays.iter_mut().zip(frame.ranges_m) {
-                        // NaN stays NaN: a failed zone must reach the safety
-                        // filter's frame check, not read as "no return".
-                        *out = if d.is_nan() { f32::NAN } else { self.grid.normalise(d) };
-                    }
-                    self.rays_fresh = true;
-                }
-                Ok(None) => break,
-                Err(_) => self.counters.malformed += 1,
+        let frames = take_waiting(&mut self.tof, 256, &mut self.counters.malformed);
+        for frame in &frames {
+            if self.last_tof_sequence != Some(frame.sequence) {
+                self.last_tof_sequence = Some(frame.sequence);
+                self.counters.tof_frames += 1;
+                self.rays_fresh = true;
             }
         }
-        for _ in 0..256 {
-            match self.odometry.take_next_sample() {
-                Ok(Some(sample)) => {
-                    self.counters.odometry += 1;
-                    self.latest_odometry = Some((sample.into_value(), Instant::now()));
-                }
-                Ok(None) => break,
-                Err(_) => self.counters.malformed += 1,
+        // Only the newest frame is read by the loop: normalise that one.
+        if let (true, Some(frame)) = (self.rays_fresh, frames.last()) {
+            for (out, d) in self.rays.iter_mut().zip(frame.ranges_m) {
+                // NaN stays NaN: a failed zone must reach the safety
+                // filter's frame check, not read as "no return".
+                *out = if d.is_nan() { f32::NAN } else { self.grid.normalise(d) };
             }
+        }
+        let poses = take_waiting(&mut self.odometry, 256, &mut self.counters.malformed);
+        self.counters.odometry += poses.len() as u64;
+        if let Some(pose) = poses.last() {
+            self.latest_odometry = Some((*pose, Instant::now()));
         }
     }
 

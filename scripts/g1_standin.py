@@ -222,8 +222,9 @@ class StandIn:
         substeps = max(1, round(0.002 / dt))
         tof_every = max(1, round(500 / (self.rays["update_hz"] if self.rays else 12.0)))
         start = time.monotonic()
-        tick, published, behind, bad_states = 0, 0, 0, 0
+        tick, published, behind, bad_states, bad_states_commanded = 0, 0, 0, 0, 0
         heights = []
+        gaps, last_sent_at = [], None
         fell_at = None
         commanded_heights = []
         first_command_at = None
@@ -257,8 +258,14 @@ class StandIn:
                     # A corrupted frame on the wire: the deploy must drop it.
                     state.crc ^= 0x1
                     bad_states += 1
+                    if first_command_at is not None:
+                        bad_states_commanded += 1
                 state_pub.Write(state)
                 published += 1
+                sent_at = time.monotonic()
+                if last_sent_at is not None and first_command_at is not None:
+                    gaps.append((sent_at - last_sent_at) * 1e3)
+                last_sent_at = sent_at
                 if tick % 5 == 0:
                     d = self.data
                     rot = d.xmat[self.pelvis].reshape(3, 3)
@@ -280,8 +287,14 @@ class StandIn:
             {
                 "states_published": published,
                 "states_with_bad_crc": bad_states,
+                # Sent after the first LowCmd: the deploy was listening.
+                "states_with_bad_crc_commanded": bad_states_commanded,
                 "ticks": tick,
                 "ticks_late": behind,
+                # Wall time between two LowStates published while commanded:
+                # what the deploy's silence limit is measured against.
+                "state_gap_ms_p99": quantile(gaps, 0.99),
+                "state_gap_ms_max": max(gaps) if gaps else None,
                 "seconds": time.monotonic() - start,
                 "pelvis_height_min": min(heights) if heights else None,
                 "fell_at_s": fell_at,

@@ -215,6 +215,14 @@ impl UnitreeRobot {
             .reliability(policy::Reliability::BestEffort)
             .history(policy::History::KeepLast { depth: 8 })
             .build();
+        // Every LowState is CRC-checked, so none may be overwritten between
+        // two loop steps: 64 deep is 128 ms at 500 Hz, past the silence
+        // limit. (8 deep lost the oldest 2 of the 10 a 50 Hz step drains,
+        // always at the same phase, and with them every corrupted state.)
+        let every_state = QosPolicyBuilder::new()
+            .reliability(policy::Reliability::BestEffort)
+            .history(policy::History::KeepLast { depth: 64 })
+            .build();
         let reliable = QosPolicyBuilder::new()
             .reliability(policy::Reliability::Reliable { max_blocking_time: Duration::from_millis(5).into() })
             .history(policy::History::KeepLast { depth: 1 })
@@ -227,7 +235,7 @@ impl UnitreeRobot {
         let subscriber = participant.create_subscriber(&best_effort).map_err(|e| setup(format!("DDS subscriber: {e:?}")))?;
         let publisher = participant.create_publisher(&reliable).map_err(|e| setup(format!("DDS publisher: {e:?}")))?;
         let states = subscriber
-            .create_datareader_no_key_cdr(&topic(LOWSTATE_TOPIC, LOWSTATE_TYPE, &best_effort)?, Some(best_effort.clone()))
+            .create_datareader_no_key_cdr(&topic(LOWSTATE_TOPIC, LOWSTATE_TYPE, &best_effort)?, Some(every_state))
             .map_err(|e| setup(format!("{LOWSTATE_TOPIC} reader: {e:?}")))?;
         let tof = subscriber
             .create_datareader_no_key_cdr(&topic(&cfg.tof_topic, TOF_TYPE, &best_effort)?, Some(best_effort.clone()))

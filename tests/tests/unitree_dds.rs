@@ -23,6 +23,20 @@ fn standin_python() -> Result<PathBuf> {
     Ok(python)
 }
 
+/// Whether this process may start one under `chrt --rr 10`.
+fn realtime_granted() -> bool {
+    let granted = std::process::Command::new("chrt")
+        .args(["--rr", "10", "true"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !granted {
+        eprintln!("unitree_dds: chrt --rr is refused here; the stand-in runs at normal priority");
+    }
+    granted
+}
+
 /// The newest committed backbone of the G1 campaign.
 fn backbone() -> Result<PathBuf> {
     let dir = lpnav_tests::repo_root().join("results/g1_backbone/checkpoints");
@@ -74,7 +88,19 @@ impl Bench {
             self.path(&format!("{label}.json")).display().to_string(),
         ];
         args.extend(extra.iter().map(|s| s.to_string()));
-        self.cluster.spawn("g1", label, standin_python()?, &args)
+        // The G1's LowState comes from its motor boards at a hard 500 Hz;
+        // a Python stand-in at normal priority next to the deploy, the
+        // recorder and their Zenoh runtimes on 2 cores paused up to 35 ms
+        // between states (the deploy's silence limit is 40 ms). Round-robin
+        // real-time priority, where the kernel grants it, keeps its clock.
+        let python = standin_python()?;
+        if realtime_granted() {
+            let mut chrt = vec!["--rr".to_string(), "10".into(), python.display().to_string()];
+            chrt.extend(args);
+            self.cluster.spawn("g1", label, "chrt", &chrt)
+        } else {
+            self.cluster.spawn("g1", label, python, &args)
+        }
     }
 
     fn deploy(&self, label: &str, extra: &[&str]) -> Result<Proc> {
@@ -141,6 +167,7 @@ fn deploy_holds_the_standin_g1_upright_over_dds_with_valid_crcs_and_telemetry_on
     let n = contents.raw.iter().filter(|m| m.topic == key).count();
     ensure!(n >= 200, "{n} telemetry messages on {key} in {}: {logs}", mcap.display());
     ensure!(contents.per_topic.get(&format!("{key}/pose")).copied() == Some(n as u64), "{:?}", contents.per_topic);
+    eprintln!("stand-in: {r}");
     Ok(())
 }
 
@@ -165,7 +192,14 @@ fn a_standin_that_goes_silent_is_answered_with_damping_within_100_ms() -> Result
         .lines()
         .find_map(|l| l.split("LowStates (").nth(1)?.split(' ').next()?.parse::<u64>().ok())
         .with_context(|| format!("the link summary counts bad-CRC states:\n{deploy_log}"))?;
-    ensure!(dropped >= 10 && num(&r, "commanded_seconds") >= 2.0, "{dropped} bad-CRC states dropped: {r}\n{deploy_log}");
+    // Each corrupted state sent while the deploy listened is counted: none
+    // may be overwritten unread in the reader's history.
+    let corrupted = num(&r, "states_with_bad_crc_commanded");
+    ensure!(
+        corrupted >= 10.0 && dropped as f64 >= corrupted && num(&r, "commanded_seconds") >= 2.0,
+        "{dropped} bad-CRC states dropped of {corrupted} sent while commanded: {r}\n{deploy_log}"
+    );
+    eprintln!("stand-in: {r}");
     Ok(())
 }
 

@@ -71,33 +71,27 @@ pub struct ActorConfig {
     pub policy_lag: u64,
 }
 
-/// The weights version the next chunk must wait for in on-policy mode.
+/// The seq of this actor's chunk that the weights must reflect before the
+/// next chunk starts, in on-policy mode: the newest published chunk (seq
+/// `next_seq - 1`) `lag` back, if it was published at or after
+/// `first_counted` (the first chunk since the actor's first weights, a new
+/// learner, or a wait that timed out). `None`: no wait.
 ///
-/// The learner trains one chunk of each actor per version, so after
-/// `published` chunks since the actor's count began at `base` (its first
-/// weights, a new learner, or a wait that timed out), `published - lag`
-/// of them must be reflected in the weights before the next chunk starts:
-/// at most `lag` chunks in flight beyond the learner. `None`: no wait (no
-/// more than `lag` chunks yet). (Asking only for one version past the chunk
-/// `lag + 1` back lets two chunks share a version when the learner is the
-/// slower side; the actor then drifts ahead until its chunks exceed the
-/// learner's `max_policy_lag` and are dropped.)
-pub fn required_weights_version(base: u64, published: u64, lag: u64) -> Option<u64> {
-    published.checked_sub(lag).filter(|&ahead| ahead > 0).map(|ahead| base.saturating_add(ahead))
+/// The learner says which chunks it took in each weights broadcast
+/// ([`WeightsUpdate::chunks_taken`]), so a chunk still queued at the
+/// learner holds the actor back. (Counting weights versions instead let
+/// one chunk stay queued for good after an iteration that closed without
+/// it: versions kept coming one per chunk while each chunk of that actor
+/// went in one iteration late, until the lag passed the learner's
+/// `max_policy_lag` and chunks were dropped.)
+pub fn chunk_to_wait_for(next_seq: u64, first_counted: u64, lag: u64) -> Option<u64> {
+    next_seq.checked_sub(1)?.checked_sub(lag).filter(|&seq| seq >= first_counted)
 }
 
-/// The count base given the newest known `version`: when the learner has
-/// trained more versions than this actor published chunks since `base`
-/// (other actors' chunks, or chunks lost while this actor's link was
-/// down), none of its chunks is in flight any more, and the count moves up
-/// so that the next wait asks for weights newer than the current ones
-/// rather than for versions the learner passed long ago.
-pub fn rebased_count(base: u64, published: u64, version: u64) -> u64 {
-    if version > base.saturating_add(published) {
-        version - published
-    } else {
-        base
-    }
+/// Whether weights whose receipt for this actor is `taken` still miss the
+/// chunk `required`.
+fn misses(required: Option<u64>, taken: Option<u64>) -> bool {
+    required.is_some_and(|r| taken.is_none_or(|t| t < r))
 }
 
 impl Default for ActorConfig {
@@ -299,25 +293,24 @@ pub fn run_actor(
         (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![]);
     let mut finished: Vec<EpisodeSummary> = vec![];
     let mut step: u64 = 0;
-    // Chunks published since the weights were at `count_base` (see
-    // `required_weights_version`).
-    let (mut count_base, mut published_since_base) = (summary.weights_version, 0u64);
+    // Which of this actor's chunks the adopted weights reflect, and the
+    // first chunk the on-policy wait counts (see `chunk_to_wait_for`).
+    let mut taken = first.chunk_taken(actor_id);
+    let mut first_counted = traj.next_seq();
     while !stop.load(Ordering::Relaxed) {
         // Newest weights first: drain the queue, keep the last valid one.
-        // In on-policy mode, block for the version trained on the chunk
-        // `policy_lag + 1` back.
-        count_base = rebased_count(count_base, published_since_base, summary.weights_version);
-        let required =
-            required_weights_version(count_base, published_since_base, cfg.policy_lag).filter(|_| cfg.wait_for_weights);
+        // In on-policy mode, block until the learner has taken the chunk
+        // `policy_lag` back.
+        let required = chunk_to_wait_for(traj.next_seq(), first_counted, cfg.policy_lag).filter(|_| cfg.wait_for_weights);
         let wait_until = required.map(|_| Instant::now() + Duration::from_secs_f32(cfg.weights_wait_s));
-        let behind = |have: u64| required.is_some_and(|r| have < r);
+        let behind = |taken: Option<u64>| misses(required, taken);
         let mut followed_new_learner = false;
         let refetch_every = Duration::from_secs_f32(cfg.weights_refetch_s);
         let mut next_fetch = Instant::now() + refetch_every;
         let mut fetched_on_timeout = false;
         loop {
             let next = match wait_until {
-                Some(deadline) if behind(summary.weights_version) => {
+                Some(deadline) if behind(taken) => {
                     let left = deadline.saturating_duration_since(Instant::now());
                     if stop.load(Ordering::Relaxed) || (left.is_zero() && fetched_on_timeout) {
                         break;
@@ -357,7 +350,7 @@ pub fn run_actor(
                 _ => weights_sub.try_recv()?,
             };
             let Some(w) = next else {
-                if wait_until.is_some() && behind(summary.weights_version) {
+                if wait_until.is_some() && behind(taken) {
                     continue;
                 }
                 break;
@@ -375,6 +368,7 @@ pub fn run_actor(
             match policy.load_weights_update_part(&w.message) {
                 Ok((v, part)) => {
                     summary.weights_version = v;
+                    taken = w.message.chunk_taken(actor_id);
                     weights_part = part;
                     summary.weights_updates += 1;
                     if new_learner {
@@ -384,9 +378,9 @@ pub fn run_actor(
                             "actor {actor_id}: a new learner (epoch {}) at v{v}: following it",
                             summary.learner_epoch
                         );
-                        // Its versions start over: waiting for one past the
-                        // old learner's would wait out the timeout per chunk.
-                        (count_base, published_since_base) = (v, 0);
+                        // It took none of the chunks sent so far: waiting
+                        // for one would wait out the timeout.
+                        first_counted = traj.next_seq();
                         followed_new_learner = true;
                         break;
                     }
@@ -403,10 +397,10 @@ pub fn run_actor(
         while let Some(c) = curriculum_sub.try_recv()? {
             adopt_curriculum(&mut envs, &c.message, &mut summary, actor_id);
         }
-        if !followed_new_learner && behind(summary.weights_version) {
-            // The wait timed out (the learner dropped a chunk, or is slow):
-            // count afresh from here, with `lag` chunks taken as in flight.
-            (count_base, published_since_base) = (summary.weights_version, cfg.policy_lag);
+        if !followed_new_learner && behind(taken) {
+            // The wait timed out (the chunk was lost, or the learner is
+            // slow): count afresh from the next chunk.
+            first_counted = traj.next_seq();
         }
         let version = summary.weights_version;
         // The critic row starts with the actor observation: send it once.
@@ -449,7 +443,6 @@ pub fn run_actor(
         }
         let chunk = recorder.finish(&to_vec(&policy.action_std())?, &envs.critic_obs)?;
         traj.send(&chunk)?;
-        published_since_base += 1;
         summary.chunks += 1;
         summary.env_steps += (n * cfg.steps_per_chunk) as u64;
         summary.episodes += finished.len() as u64;
@@ -480,34 +473,39 @@ fn toml_of(env: &EnvConfig, actor: &ActorConfig) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{rebased_count, required_weights_version};
+    use super::{chunk_to_wait_for, misses};
 
     #[test]
-    fn on_policy_waits_for_the_weights_of_the_last_chunk_and_lag_one_for_the_one_before() {
-        // Lag 0: nothing to wait for before the first chunk, then one version per chunk.
-        assert_eq!(required_weights_version(3, 0, 0), None);
-        assert_eq!(required_weights_version(3, 1, 0), Some(4));
-        assert_eq!(required_weights_version(3, 2, 0), Some(5));
-        // Lag 1: the second chunk starts at once with the same weights (overlap),
-        // the third waits for the weights trained on the first, the fourth for
-        // those trained on the second: never two chunks on one version after the start.
-        assert_eq!(required_weights_version(3, 1, 1), None);
-        assert_eq!(required_weights_version(3, 2, 1), Some(4));
-        assert_eq!(required_weights_version(3, 3, 1), Some(5));
-        assert_eq!(required_weights_version(u64::MAX, 2, 0), Some(u64::MAX));
-        assert_eq!(required_weights_version(1, 2, u64::MAX), None);
+    fn on_policy_waits_for_the_last_chunk_and_lag_one_for_the_one_before() {
+        // Lag 0: nothing to wait for before the first chunk, then the chunk just sent.
+        assert_eq!(chunk_to_wait_for(0, 0, 0), None);
+        assert_eq!(chunk_to_wait_for(1, 0, 0), Some(0));
+        assert_eq!(chunk_to_wait_for(2, 0, 0), Some(1));
+        // Lag 1: the second chunk starts at once (overlap); the third waits
+        // for the first to be taken, the fourth for the second.
+        assert_eq!(chunk_to_wait_for(1, 0, 1), None);
+        assert_eq!(chunk_to_wait_for(2, 0, 1), Some(0));
+        assert_eq!(chunk_to_wait_for(3, 0, 1), Some(1));
+        assert_eq!(chunk_to_wait_for(2, 0, u64::MAX), None);
+        assert_eq!(chunk_to_wait_for(u64::MAX, 0, 0), Some(u64::MAX - 1));
     }
 
     #[test]
-    fn the_count_moves_up_when_the_learner_got_ahead_of_this_actors_chunks() {
-        // Two chunks since v3, the learner at v4: one of them is in flight.
-        assert_eq!(rebased_count(3, 2, 4), 3);
-        // The learner at v10 (other actors trained it, ours were lost): none
-        // is in flight; with lag 0 the next chunk then waits for v11.
-        let base = rebased_count(3, 2, 10);
-        assert_eq!(base, 8);
-        assert_eq!(required_weights_version(base, 2, 0), Some(10));
-        assert_eq!(required_weights_version(base, 3, 0), Some(11));
-        assert_eq!(rebased_count(u64::MAX - 1, 5, u64::MAX), u64::MAX - 1);
+    fn chunks_sent_before_a_new_learner_or_a_timed_out_wait_are_not_waited_for() {
+        // Counting restarted at seq 7: chunks 0..7 went to a learner that is gone.
+        assert_eq!(chunk_to_wait_for(7, 7, 0), None);
+        assert_eq!(chunk_to_wait_for(8, 7, 0), Some(7));
+        assert_eq!(chunk_to_wait_for(8, 7, 1), None);
+        assert_eq!(chunk_to_wait_for(9, 7, 1), Some(7));
+    }
+
+    #[test]
+    fn weights_miss_a_chunk_until_their_receipt_reaches_it() {
+        assert!(!misses(None, None));
+        assert!(misses(Some(3), None));
+        assert!(misses(Some(3), Some(2)));
+        assert!(!misses(Some(3), Some(3)));
+        // A later chunk taken means this one was lost or dropped: no wait.
+        assert!(!misses(Some(3), Some(9)));
     }
 }

@@ -6,7 +6,7 @@ use lpnav_proto::keys::AliveRole;
 use lpnav_model::{BackboneActorCritic, BackboneConfig, NamedState};
 use lpnav_ppo::{Ppo, PpoConfig, UpdateStats};
 use lpnav_nav::command::{VelocityCurriculum, VelocityCurriculumConfig, VelocityCurriculumState};
-use lpnav_proto::messages::{CurriculumUpdate, EpisodeStats, TrajectoryChunk, WeightsUpdate};
+use lpnav_proto::messages::{ChunkReceipt, CurriculumUpdate, EpisodeStats, TrajectoryChunk, WeightsUpdate};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -194,13 +194,21 @@ pub fn check_arrival(
 
 /// What the learner broadcasts: the policy, or everything with
 /// `broadcast_critic`.
-fn broadcast_weights(ppo: &Ppo<BackboneActorCritic>, cfg: &LearnerConfig, epoch: u64) -> Result<WeightsUpdate, lpnav_model::ModelError> {
+/// The weights of `ppo`'s current version, with the receipts of the chunks
+/// taken so far (what on-policy actors wait on).
+fn broadcast_weights(
+    ppo: &Ppo<BackboneActorCritic>,
+    cfg: &LearnerConfig,
+    epoch: u64,
+    chunks_taken: &BTreeMap<String, u64>,
+) -> Result<WeightsUpdate, lpnav_model::ModelError> {
     let update = if cfg.broadcast_critic {
         ppo.model().to_weights_update(&cfg.policy, ppo.version())
     } else {
         ppo.model().to_policy_update(&cfg.policy, ppo.version())
     };
-    update.map(|u| u.with_epoch(epoch))
+    let receipts = chunks_taken.iter().map(|(actor_id, &seq)| ChunkReceipt { actor_id: actor_id.clone(), seq }).collect();
+    update.map(|u| u.with_epoch(epoch).with_chunks_taken(receipts))
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -472,7 +480,10 @@ pub fn run_learner(
         .collect();
     let curriculum_pub = bus.latest_publisher::<CurriculumUpdate>(&keys.curriculum(&cfg.policy))?;
     curriculum_pub.send(&curriculum_update(&curriculum, ppo.version(), epoch))?;
-    weights.send(&broadcast_weights(&ppo, cfg, epoch)?)?;
+    // Per actor, the seq of its newest chunk taken off the wire (see
+    // `WeightsUpdate::chunks_taken`); only actors alive or in the batch.
+    let mut chunks_taken: BTreeMap<String, u64> = BTreeMap::new();
+    weights.send(&broadcast_weights(&ppo, cfg, epoch, &chunks_taken)?)?;
 
     let bar = if cfg.progress { ProgressBar::new(cfg.iterations) } else { ProgressBar::hidden() };
     bar.set_style(
@@ -545,7 +556,7 @@ pub fn run_learner(
                 break 'outer;
             }
             if let Some(c) = chunks.recv_timeout(Duration::from_millis(50))? {
-                let c = c.message;
+                let (seq, c) = (c.header.seq, c.message);
                 summary.actors_seen.insert(c.actor_id.clone());
                 // Checked alone on arrival (as the distiller's intake does):
                 // one bad chunk must not cost the batch it would have joined.
@@ -561,6 +572,9 @@ pub fn run_learner(
                     }
                     continue;
                 }
+                // Taken, whether trained on or dropped below: the actor
+                // that waits for it must not wait out its timeout.
+                chunks_taken.insert(c.actor_id.clone(), seq);
                 let lag = ppo.version() - c.policy_version;
                 let samples = u64::from(c.num_envs) * u64::from(c.num_steps);
                 if lag > cfg.max_policy_lag {
@@ -612,7 +626,10 @@ pub fn run_learner(
             // critic rows) on the device: fold them in as they are.
             lpnav_model::ActorCritic::update_normalizers(ppo.model_mut(), &assembled.obs, &assembled.critic_obs)?;
         }
-        weights.send(&broadcast_weights(&ppo, cfg, epoch)?)?;
+        // Bounded by the actors there are (chunk senders that stopped
+        // without a liveliness token leave no entry behind).
+        chunks_taken.retain(|id, _| live.contains(id) || from.contains(id));
+        weights.send(&broadcast_weights(&ppo, cfg, epoch, &chunks_taken)?)?;
         // Every iteration, promoted or not: small, and it keeps each actor's
         // view (and the late-joiner queryable) current.
         curriculum_pub.send(&curriculum_update(&curriculum, ppo.version(), epoch))?;

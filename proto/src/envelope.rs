@@ -22,7 +22,8 @@ pub const MAGIC: [u8; 4] = *b"LPNV";
 /// Bumped whenever any message's encoding changes.
 /// 2: episode tracking score, curriculum updates.
 /// 3: learner epoch on weights, trajectory chunks and curriculum updates.
-pub const SCHEMA_VERSION: u16 = 3;
+/// 4: chunk receipts on weights.
+pub const SCHEMA_VERSION: u16 = 4;
 /// Largest message accepted (weights of the backbone are ~2 MB; a 24-step
 /// chunk of 256 envs is ~10 MB): generous, but bounded against garbage.
 pub const MAX_MESSAGE_BYTES: usize = 256 << 20;

@@ -252,18 +252,54 @@ pub struct WeightsUpdate {
     pub tensors: Vec<NamedTensor>,
     /// CRC32 over every tensor's name, shape and data.
     pub checksum: u32,
+    /// Per actor, the newest of its trajectory chunks the learner had taken
+    /// off the wire before it computed these weights (trained on, or
+    /// dropped as too stale). An on-policy actor waits on this, not on the
+    /// version count: a chunk still queued at the learner is not in it, so
+    /// an actor can never run more than its `policy_lag` chunks ahead.
+    /// Empty from senders that train on no chunks (the distiller, files).
+    pub chunks_taken: Vec<ChunkReceipt>,
 }
+
+/// One actor's entry in [`WeightsUpdate::chunks_taken`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChunkReceipt {
+    pub actor_id: String,
+    /// The envelope sequence number of that actor's newest chunk taken.
+    pub seq: u64,
+}
+
+/// Most actors one update may list receipts for: bounds what a peer can
+/// make every follower of the weights decode.
+pub const MAX_CHUNK_RECEIPTS: usize = 4096;
 
 impl WeightsUpdate {
     /// Builds an update and stamps its checksum.
     pub fn new(policy: &str, version: u64, obs_layout: &str, tensors: Vec<NamedTensor>) -> Self {
         let checksum = Self::compute_checksum(&tensors);
-        Self { policy: policy.into(), version, learner_epoch: 0, obs_layout: obs_layout.into(), tensors, checksum }
+        Self {
+            policy: policy.into(),
+            version,
+            learner_epoch: 0,
+            obs_layout: obs_layout.into(),
+            tensors,
+            checksum,
+            chunks_taken: Vec::new(),
+        }
     }
     /// The same update stamped with its learner's epoch.
     pub fn with_epoch(mut self, learner_epoch: u64) -> Self {
         self.learner_epoch = learner_epoch;
         self
+    }
+    /// The same update carrying the learner's chunk receipts.
+    pub fn with_chunks_taken(mut self, chunks_taken: Vec<ChunkReceipt>) -> Self {
+        self.chunks_taken = chunks_taken;
+        self
+    }
+    /// The seq of `actor_id`'s newest chunk reflected in these weights.
+    pub fn chunk_taken(&self, actor_id: &str) -> Option<u64> {
+        self.chunks_taken.iter().find(|r| r.actor_id == actor_id).map(|r| r.seq)
     }
     pub fn compute_checksum(tensors: &[NamedTensor]) -> u32 {
         let mut h = crc32fast::Hasher::new();
@@ -301,6 +337,12 @@ impl WireMessage for WeightsUpdate {
         let computed = Self::compute_checksum(&self.tensors);
         if computed != self.checksum {
             return Err(ValidationError::Checksum { declared: self.checksum, computed });
+        }
+        if self.chunks_taken.len() > MAX_CHUNK_RECEIPTS {
+            return Err(ValidationError::Inconsistent {
+                field: "chunks_taken",
+                reason: format!("{} receipts, more than the {MAX_CHUNK_RECEIPTS} allowed", self.chunks_taken.len()),
+            });
         }
         Ok(())
     }

@@ -411,6 +411,19 @@ fn learner_epochs_travel_and_rank_replies() {
     assert_eq!(NavGoal { goal_body: [0.0; 2], speed: 0.0, stamp_ns: 0 }.freshness(), None);
 }
 
+/// Weights carry which chunk of each actor the learner took; a sender
+/// cannot make followers decode an unbounded receipt list.
+#[test]
+fn chunk_receipts_travel_on_weights_and_are_bounded() {
+    let receipts = vec![ChunkReceipt { actor_id: "a0".into(), seq: 41 }, ChunkReceipt { actor_id: "a1".into(), seq: 7 }];
+    let w = WeightsUpdate::new("backbone", 3, "layout", vec![]).with_chunks_taken(receipts);
+    let back = decode::<WeightsUpdate>(&encode(&header(), &w).unwrap()).unwrap().message;
+    assert_eq!((back.chunk_taken("a0"), back.chunk_taken("a1"), back.chunk_taken("a2")), (Some(41), Some(7), None));
+    let flood = (0..=MAX_CHUNK_RECEIPTS as u64).map(|i| ChunkReceipt { actor_id: format!("a{i}"), seq: i }).collect();
+    let err = encode(&header(), &WeightsUpdate::new("backbone", 3, "layout", vec![]).with_chunks_taken(flood)).unwrap_err();
+    assert!(err.to_string().contains("chunks_taken"), "{err}");
+}
+
 /// Found by `cargo fuzz run chunk_shapes`: whole critic rows of an
 /// unvalidated chunk reserved memory for the width its shape claimed.
 #[test]

@@ -16,7 +16,7 @@ use lpnav_learner::{run_learner, LearnerConfig, RunDir};
 use lpnav_model::{ActorCritic, BackboneActorCritic, BackboneConfig, NamedState, PolicyDims};
 use lpnav_ppo::PpoConfig;
 use lpnav_proto::envelope::{self, Header, WireMessage};
-use lpnav_proto::messages::{TrajectoryChunk, WeightsUpdate};
+use lpnav_proto::messages::{ChunkReceipt, TrajectoryChunk, WeightsUpdate};
 use lpnav_proto::{F32Array, MAGIC, SCHEMA_VERSION};
 use std::process::Command;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -55,12 +55,13 @@ fn chunk(epoch: u64, version: u64, d: PolicyDims) -> TrajectoryChunk {
     TrajectoryChunk::filled("evil", epoch, version, 4, 2, [d.obs as u32, d.critic_obs as u32, d.action as u32])
 }
 
-/// The next chunk `accept` takes (others are skipped), within 180 s.
+/// The next chunk `accept` takes (others are skipped), within 180 s, with
+/// its envelope seq (what a learner's receipt names).
 fn next_chunk(
     chunks: &Subscriber<TrajectoryChunk>,
     what: &str,
     accept: impl Fn(&TrajectoryChunk) -> bool,
-) -> TrajectoryChunk {
+) -> (u64, TrajectoryChunk) {
     let deadline = Instant::now() + Duration::from_secs(180);
     loop {
         assert!(
@@ -69,7 +70,7 @@ fn next_chunk(
         );
         if let Some(c) = chunks.recv_timeout(Duration::from_millis(200)).unwrap() {
             if accept(&c.message) {
-                return c.message;
+                return (c.header.seq, c.message);
             }
         }
     }
@@ -247,6 +248,11 @@ fn a_running_actor_follows_a_new_learner_and_counts_hostile_weights() {
             .unwrap()
             .with_epoch(epoch)
     };
+    // What the learner sends once it took the actor's chunk `seq`: an
+    // on-policy actor waits for that receipt.
+    let taking = |epoch: u64, version: u64, seq: u64| {
+        weights(epoch, version).with_chunks_taken(vec![ChunkReceipt { actor_id: "actor-h".into(), seq }])
+    };
     let key = fake.keys().weights("backbone");
     let (epoch_a, epoch_b) = (1_000, 2_000);
     let old_learner = fake.latest_publisher::<WeightsUpdate>(&key).unwrap();
@@ -279,7 +285,7 @@ fn a_running_actor_follows_a_new_learner_and_counts_hostile_weights() {
         let _ = actor_bus.close();
         r
     });
-    next_chunk(
+    let (first_seq, _) = next_chunk(
         &chunks,
         "first chunk with the old learner's v3",
         |c: &TrajectoryChunk| (c.learner_epoch, c.policy_version) == (epoch_a, 3),
@@ -309,7 +315,7 @@ fn a_running_actor_follows_a_new_learner_and_counts_hostile_weights() {
         raw.send(envelope::encode(&header(run, "evil", seq), &weights(epoch_a - 1, 60)).unwrap())
             .unwrap();
     }
-    old_learner.send(&weights(epoch_a, 4)).unwrap();
+    old_learner.send(&taking(epoch_a, 4, first_seq)).unwrap();
     next_chunk(
         &chunks,
         "a chunk with v4 after the hostile weights",
@@ -320,7 +326,7 @@ fn a_running_actor_follows_a_new_learner_and_counts_hostile_weights() {
     drop(old_learner);
     let new_learner = fake.latest_publisher::<WeightsUpdate>(&key).unwrap();
     new_learner.send(&weights(epoch_b, 0)).unwrap();
-    next_chunk(
+    let (seq_v0, _) = next_chunk(
         &chunks,
         "a chunk with the new learner's v0",
         |c: &TrajectoryChunk| (c.learner_epoch, c.policy_version) == (epoch_b, 0),
@@ -328,7 +334,7 @@ fn a_running_actor_follows_a_new_learner_and_counts_hostile_weights() {
     // The old learner, still broadcasting: refused.
     raw.send(envelope::encode(&header(run, "learner-old", 0), &weights(epoch_a, 9)).unwrap())
         .unwrap();
-    new_learner.send(&weights(epoch_b, 1)).unwrap();
+    new_learner.send(&taking(epoch_b, 1, seq_v0)).unwrap();
     next_chunk(
         &chunks,
         "a chunk with the new learner's v1",

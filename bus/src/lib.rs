@@ -96,14 +96,15 @@ pub fn init_zenoh_log_from_env() {
 /// How long [`Bus::close`] waits for Zenoh to close the session.
 pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// A close that did not finish in time (`None`, or Zenoh's own timeout) is
-/// a warning (the session's peers notice its lease expire); any other close
-/// failure is an error.
+/// A close that did not finish within [`CLOSE_TIMEOUT`] (`None`) is a
+/// warning (the session's peers notice its lease expire); a close that
+/// failed is an error. The timeout is ours, typed, on both paths: Zenoh's
+/// own (10 s) is longer and says so only in its error text.
 fn close_outcome(result: Option<zenoh::Result<()>>) -> Result<(), BusError> {
     match result {
         Some(Ok(())) => Ok(()),
-        Some(Err(e)) if !e.to_string().contains("timed out") => Err(BusError::Close { reason: e.to_string() }),
-        _ => {
+        Some(Err(e)) => Err(BusError::Close { reason: e.to_string() }),
+        None => {
             eprintln!(
                 "lpnav-bus: closing the Zenoh session took over {} s; leaving it to its peers' lease timeout",
                 CLOSE_TIMEOUT.as_secs_f32()
@@ -287,6 +288,8 @@ impl Bus {
     pub fn close(self) -> Result<(), BusError> {
         // Zenoh's own close timeout is not public API: close on a thread and
         // stop waiting for it after CLOSE_TIMEOUT.
+        // On a timeout the thread is left to finish: Zenoh ends the close
+        // within its own 10 s, so it outlives this call by at most that.
         let (done, outcome) = std::sync::mpsc::channel();
         let session = self.session.clone();
         std::thread::spawn(move || {
@@ -295,9 +298,23 @@ impl Bus {
         close_outcome(outcome.recv_timeout(CLOSE_TIMEOUT).ok())
     }
 
-    /// [`close`](Self::close) for async code, bounded by Zenoh's own 10 s
-    /// close timeout (a timeout is a warning here too).
+    /// [`close`](Self::close) for async code (in a Tokio runtime), bounded
+    /// by the same [`CLOSE_TIMEOUT`]; a timeout is a warning here too.
     pub async fn close_async(self) -> Result<(), BusError> {
-        close_outcome(Some(self.session.close().await))
+        close_outcome(tokio::time::timeout(CLOSE_TIMEOUT, self.session.close()).await.ok())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{close_outcome, BusError};
+
+    #[test]
+    fn only_our_own_close_timeout_is_a_warning() {
+        assert!(close_outcome(Some(Ok(()))).is_ok());
+        assert!(close_outcome(None).is_ok(), "past CLOSE_TIMEOUT: a warning");
+        // Any failure Zenoh reports, whatever its text, is an error.
+        let failed = close_outcome(Some(Err("close operation timed out!".into())));
+        assert!(matches!(failed, Err(BusError::Close { ref reason }) if reason.contains("timed out")), "{failed:?}");
     }
 }

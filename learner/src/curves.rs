@@ -98,6 +98,11 @@ scalar_row! {
     /// continues the count of the rows before it), for curves against CPU
     /// time.
     learner_cpu_s,
+    /// Mean and largest learning rate of the update's Adam steps (the
+    /// adaptive schedule moves it every mini-batch; `learning_rate` is
+    /// where it ended).
+    learning_rate_step_mean,
+    learning_rate_step_max,
 }
 
 impl std::ops::Index<usize> for ScalarRow {
@@ -107,6 +112,12 @@ impl std::ops::Index<usize> for ScalarRow {
     fn index(&self, i: usize) -> &f64 {
         self.get(COLUMNS[i]).unwrap_or_else(|| unreachable!("COLUMNS holds only ScalarRow's fields"))
     }
+}
+
+/// The header of a `scalars.csv`, if it has one.
+fn header_of(path: &Path) -> Option<Vec<String>> {
+    let mut reader = csv::Reader::from_path(path).ok()?;
+    Some(reader.headers().ok()?.iter().map(str::to_string).collect())
 }
 
 /// The complete rows of a `scalars.csv` (none if it cannot be read; a row
@@ -125,6 +136,18 @@ pub struct ScalarLog {
 impl ScalarLog {
     pub fn open(path: &Path, resume: bool) -> std::io::Result<Self> {
         let rows = if resume { read_rows(path) } else { vec![] };
+        if resume && header_of(path).is_some_and(|h| h.iter().map(String::as_str).ne(COLUMNS)) {
+            // Written by a build with other columns: rows appended under
+            // that header would not read back. Rewrite it in today's
+            // columns first (columns it lacked read as NaN).
+            let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(Vec::new());
+            w.write_record(COLUMNS)?;
+            for row in &rows {
+                w.serialize(row)?;
+            }
+            let bytes = w.into_inner().map_err(|e| std::io::Error::other(e.to_string()))?;
+            lpnav_model::weights::write_atomic(path, &bytes).map_err(|e| std::io::Error::other(e.to_string()))?;
+        }
         let append = resume && path.metadata().is_ok_and(|m| m.len() > 0);
         let file = std::fs::OpenOptions::new().create(true).append(append).write(true).truncate(!append).open(path)?;
         let mut writer = csv::WriterBuilder::new().has_headers(false).from_writer(file);
@@ -222,5 +245,25 @@ mod tests {
         assert_eq!(rows.len(), 1, "the malformed row is skipped");
         assert!(rows[0].actor_restarts.is_nan());
         assert_eq!(rows[0].curriculum_v_max, 16.0);
+    }
+
+    #[test]
+    fn resuming_a_file_from_before_a_column_rewrites_it_so_new_rows_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("scalars.csv");
+        let old: Vec<&str> = COLUMNS.iter().copied().filter(|c| !c.starts_with("learning_rate_step")).collect();
+        let mut w = csv::WriterBuilder::new().from_path(&path).unwrap();
+        w.write_record(&old).unwrap();
+        for i in 1..=2 {
+            w.write_record(old.iter().map(|c| if *c == "iteration" { format!("{i}") } else { "0.5".into() })).unwrap();
+        }
+        w.flush().unwrap();
+        let mut log = ScalarLog::open(&path, true).unwrap();
+        assert_eq!(log.rows.len(), 2);
+        log.push(ScalarRow { learning_rate_step_max: 3e-4, ..row(3.0) }).unwrap();
+        let back = read_rows(&path);
+        assert_eq!(back.iter().map(|r| r.iteration).collect::<Vec<_>>(), [1.0, 2.0, 3.0], "no row lost");
+        assert!(back[0].learning_rate_step_max.is_nan() && back[0].mean_reward == 0.5);
+        assert_eq!(back[2].learning_rate_step_max, 3e-4);
     }
 }

@@ -671,6 +671,8 @@ pub fn run_learner(
             return_std: upd.return_std,
             grad_norm: upd.grad_norm,
             learner_cpu_s: cpu_before + process_cpu_seconds(),
+            learning_rate_step_mean: upd.learning_rate_mean,
+            learning_rate_step_max: upd.learning_rate_max,
         })
         .map_err(io(&dir.scalars()))?;
         bar.set_position(ppo.version());

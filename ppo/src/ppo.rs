@@ -526,8 +526,14 @@ pub struct UpdateStats {
     pub clip_fraction: f64,
     /// Of the returns, by the critic, before the update.
     pub explained_variance: f64,
-    /// Learning rate after the update.
+    /// Learning rate after the update (what the next one starts from).
     pub learning_rate: f64,
+    /// Mean and largest rate of the update's Adam steps. The adaptive
+    /// schedule moves the rate at every mini-batch, so within one update it
+    /// can climb far above where it ends: these, not `learning_rate`, are
+    /// what moved the policy.
+    pub learning_rate_mean: f64,
+    pub learning_rate_max: f64,
     /// Global gradient norm before clipping.
     pub grad_norm: f64,
     /// Mini-batch steps skipped because the gradient was not finite.
@@ -706,6 +712,8 @@ impl<M: ActorCritic> Ppo<M> {
 
                 loss.backward();
                 let grad_norm = self.optimizer.clip_step_and_zero(config.max_grad_norm, self.learning_rate);
+                sums.learning_rate += self.learning_rate;
+                sums.learning_rate_max = sums.learning_rate_max.max(self.learning_rate);
                 if !grad_norm.is_finite() {
                     sums.skipped_steps += 1;
                 }
@@ -775,6 +783,8 @@ impl<M: ActorCritic> Ppo<M> {
             clip_fraction: sums.clip_fraction / n,
             explained_variance,
             learning_rate: self.learning_rate,
+            learning_rate_mean: sums.learning_rate / n,
+            learning_rate_max: sums.learning_rate_max,
             grad_norm: sums.grad_norm / n,
             skipped_steps: sums.skipped_steps,
             mini_batch_steps: sums.steps,
@@ -916,6 +926,8 @@ struct StatSums {
     gaussian_kl: f64,
     clip_fraction: f64,
     grad_norm: f64,
+    learning_rate: f64,
+    learning_rate_max: f64,
 }
 
 /// SplitMix64: a tiny, fully specified generator, so the shuffle (and with

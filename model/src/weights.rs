@@ -249,7 +249,9 @@ impl TensorFile {
             })
             .collect();
         let metadata: HashMap<String, String> = self.metadata.clone().into_iter().collect();
-        safetensors::serialize(views.iter().map(|(n, v)| (n.as_str(), v)), Some(metadata))
+        let mut bytes = safetensors::serialize(views.iter().map(|(n, v)| (n.as_str(), v)), Some(metadata))?;
+        canonical_header(&mut bytes);
+        Ok(bytes)
     }
 
     /// Parses safetensors bytes; `path` names the source in errors.
@@ -298,6 +300,27 @@ impl TensorFile {
     }
 }
 
+/// Rewrites a safetensors header with its JSON keys sorted, in place.
+///
+/// The crate takes the metadata as a `HashMap` and writes it in that map's
+/// random order, so the same weights saved twice differed in their bytes
+/// (two identical distillations hashed differently). The sorted header
+/// has the same length (same keys and values, compact JSON, the crate's
+/// space padding kept), so the tensor data does not move. Bytes that do
+/// not parse as such a header are left as they are.
+fn canonical_header(bytes: &mut [u8]) {
+    let Some(len) = bytes.get(..8).and_then(|b| <[u8; 8]>::try_from(b).ok()).map(u64::from_le_bytes) else { return };
+    let Some(end) = usize::try_from(len).ok().and_then(|n| n.checked_add(8)).filter(|&e| e <= bytes.len()) else { return };
+    let Ok(text) = std::str::from_utf8(&bytes[8..end]) else { return };
+    let Ok(value) = serde_json::from_str::<serde_json::Value>(text.trim_end()) else { return };
+    let Ok(sorted) = serde_json::to_string(&value) else { return };
+    if sorted.len() <= end - 8 {
+        let header = &mut bytes[8..end];
+        header[..sorted.len()].copy_from_slice(sorted.as_bytes());
+        header[sorted.len()..].fill(b' ');
+    }
+}
+
 /// Writes `bytes` to `path` via a fsynced temporary sibling and a rename:
 /// a reader sees the old file or the new one, never half of one. The one
 /// atomic writer of the workspace (checkpoints, configs, exports, scalars).
@@ -333,4 +356,28 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ModelError> {
         let _ = d.sync_all();
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{HostTensor, StateDict, TensorFile};
+
+    #[test]
+    fn the_same_weights_give_the_same_bytes_and_read_back() {
+        let file = || {
+            let mut tensors = StateDict::new();
+            tensors.insert("a.weight", HostTensor::f32(vec![2, 2], vec![1.0, 2.0, 3.0, 4.0]));
+            tensors.insert("a.count", HostTensor::f64(vec![1], vec![7.0]));
+            // Many keys: a HashMap's random order then almost surely differs between two maps.
+            let metadata = (0..16).map(|i| (format!("lpnav.key{i}"), format!("value \"{i}\""))).collect();
+            TensorFile { tensors, metadata }
+        };
+        let first = file().to_bytes().unwrap();
+        for _ in 0..4 {
+            assert_eq!(file().to_bytes().unwrap(), first, "byte-identical files for identical contents");
+        }
+        let back = TensorFile::from_bytes(std::path::Path::new("mem"), &first).unwrap();
+        assert_eq!(back.meta("lpnav.key3"), Some("value \"3\""));
+        assert_eq!(back.tensors.len(), 2);
+    }
 }

@@ -473,7 +473,30 @@ fn toml_of(env: &EnvConfig, actor: &ActorConfig) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{chunk_to_wait_for, misses};
+    use super::{chunk_to_wait_for, misses, ActorConfig, ActorError};
+
+    #[test]
+    fn bad_actor_settings_are_refused_by_name() {
+        let cases: [(&str, fn(&mut ActorConfig)); 8] = [
+            ("weights_timeout_s", |c| c.weights_timeout_s = f32::NAN),
+            ("weights_wait_s", |c| c.weights_wait_s = -1.0),
+            ("weights_refetch_s", |c| c.weights_refetch_s = 0.0),
+            ("weights_wait_s", |c| c.weights_wait_s = 1e30),
+            ("torch_threads", |c| c.torch_threads = 0),
+            ("num_envs", |c| c.num_envs = 70_000),
+            ("steps_per_chunk", |c| c.steps_per_chunk = 0),
+            ("policy", |c| c.policy = "a/b".into()),
+        ];
+        for (field, spoil) in cases {
+            let mut cfg = ActorConfig::default();
+            spoil(&mut cfg);
+            match cfg.validate() {
+                Err(ActorError::Config { field: named, reason }) => assert_eq!(named, field, "{reason}"),
+                other => panic!("{field}: expected a refusal naming it, got {other:?}"),
+            }
+        }
+        assert!(ActorConfig::default().validate().is_ok());
+    }
 
     #[test]
     fn on_policy_waits_for_the_last_chunk_and_lag_one_for_the_one_before() {

@@ -154,3 +154,44 @@ pub fn check_command(robot: &str, joints: usize, command: &JointCommand) -> Resu
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{Odometry, RobotReading};
+
+    fn upright(joints: usize) -> RobotReading {
+        RobotReading {
+            time_s: 0.0,
+            joint_pos: vec![0.0; joints],
+            joint_vel: vec![0.0; joints],
+            ang_vel_body: [0.0; 3],
+            base_quat: [1.0, 0.0, 0.0, 0.0],
+            projected_gravity: [0.0, 0.0, -1.0],
+            yaw: 0.0,
+            odometry: Some(Odometry { base_pos: [0.0; 3], lin_vel_body: [0.0; 3] }),
+            foot_contacts: [true; 2],
+            contact_brush: false,
+            hard_collision: false,
+        }
+    }
+
+    #[test]
+    fn a_non_finite_state_value_is_refused_naming_field_and_index() {
+        assert!(upright(29).check("sim", 29).is_ok());
+        let spoilt: [(fn(&mut RobotReading), &str); 4] = [
+            (|r| r.joint_vel[3] = f64::NAN, "the state reading's `joint_vel` is not finite at index 3"),
+            (|r| r.base_quat[2] = f64::INFINITY, "`base_quat` is not finite at index 2"),
+            (|r| r.yaw = f64::NAN, "`yaw` is not finite at index 0"),
+            (
+                |r| r.odometry.as_mut().into_iter().for_each(|o| o.lin_vel_body[1] = f64::NEG_INFINITY),
+                "`odometry.lin_vel_body` is not finite at index 1",
+            ),
+        ];
+        for (spoil, says) in spoilt {
+            let mut reading = upright(29);
+            spoil(&mut reading);
+            let err = reading.check("sim", 29).expect_err(says).to_string();
+            assert!(err.starts_with("robot `sim`: ") && err.contains(says), "{err}");
+        }
+    }
+}

@@ -66,6 +66,34 @@ impl Default for RunSection {
     }
 }
 
+impl RunSection {
+    /// The supervisor's waits become `Duration`s, which panic on NaN and
+    /// negative seconds: each is checked here and named.
+    pub fn validate(&self) -> Result<()> {
+        let day = f64::from(lpnav_actor::MAX_TIMEOUT_S);
+        for (field, seconds, zero_allowed) in [
+            ("restart_backoff_s", self.restart_backoff_s, true),
+            ("restart_backoff_max_s", self.restart_backoff_max_s, true),
+            ("actor_healthy_after_s", self.actor_healthy_after_s, true),
+            ("learner_stop_timeout_s", self.learner_stop_timeout_s, false),
+        ] {
+            let least_ok = if zero_allowed { seconds >= 0.0 } else { seconds > 0.0 };
+            anyhow::ensure!(
+                seconds.is_finite() && least_ok && seconds <= day,
+                "`[run] {field}` = {seconds} s: must be a finite number of seconds, {} and at most {day} (a day)",
+                if zero_allowed { "0 or more" } else { "above 0" }
+            );
+        }
+        anyhow::ensure!(
+            self.restart_backoff_max_s >= self.restart_backoff_s,
+            "`[run] restart_backoff_max_s` = {} s is below `restart_backoff_s` = {} s",
+            self.restart_backoff_max_s,
+            self.restart_backoff_s
+        );
+        Ok(())
+    }
+}
+
 /// A whole training config file.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -91,6 +119,7 @@ impl TrainFile {
     pub fn validate(&self) -> Result<()> {
         lpnav_proto::keys::segment("run id", &self.run.name).context("`[run] name`")?;
         anyhow::ensure!(self.run.actors <= 1024, "`[run] actors` = {}: at most 1024 actor processes", self.run.actors);
+        self.run.validate()?;
         self.actor.validate()?;
         self.learner.validate()?;
         self.ppo.validate().context("`[ppo]`")?;

@@ -44,6 +44,17 @@ pub struct Contact {
     index: usize,
 }
 
+/// MuJoCo raises an error (which ends the process, see `log`) on a ray
+/// direction shorter than `mjMINVAL`, or one that is not a number: refused
+/// here as a panic naming the call, like every other input it would reject.
+fn check_direction(call: &str, dir: &[f64]) {
+    let norm = dir.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(
+        norm.is_finite() && norm >= ffi::mjMINVAL,
+        "{call}: direction {dir:?} has length {norm}, not a usable ray direction"
+    );
+}
+
 fn group_mask(groups: Option<&[bool; NGROUP]>) -> Option<[u8; NGROUP]> {
     groups.map(|g| g.map(u8::from))
 }
@@ -269,6 +280,7 @@ impl Data {
         exclude_body: i32,
     ) -> Option<RayHit> {
         self.check(model);
+        check_direction("ray", &dir);
         let mask = group_mask(groups);
         let mut geom = -1i32;
         // SAFETY: valid inputs; normal output may be NULL.
@@ -332,6 +344,9 @@ impl Data {
         self.check(model);
         let n = dirs.len() / 3;
         assert!(dirs.len() == 3 * n && dist.len() >= n && geom.len() >= n, "multi_ray: buffer sizes disagree");
+        for dir in dirs.chunks_exact(3) {
+            check_direction("multi_ray", dir);
+        }
         let mask = group_mask(groups);
         // SAFETY: buffers sized for n rays; normal output NULL.
         unsafe {

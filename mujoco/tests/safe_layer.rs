@@ -113,6 +113,32 @@ fn body_and_contact_indices_are_checked_before_mujoco_sees_them() {
     assert!(text.contains("contact 0 out of range (0 contacts now)"), "{text}");
 }
 
+/// A zero or non-finite ray direction is an error inside MuJoCo (the
+/// process would abort); the safe layer refuses it first, naming the call.
+#[test]
+fn ray_directions_mujoco_would_reject_are_refused_before_it_sees_them() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let m = model(dir.path());
+    let mut d = Data::new(&m);
+    d.step(&m);
+    let down = d.ray(&m, [0.0, 0.0, 1.0], [0.0, 0.0, -1.0], None, true, -1);
+    assert!(down.is_some(), "a ray straight down meets the floor");
+    for bad in [[0.0; 3], [f64::NAN, 0.0, -1.0], [1e-20, 0.0, 0.0]] {
+        let text = panic_text(std::panic::catch_unwind(|| {
+            d.ray(&m, [0.0, 0.0, 1.0], bad, None, true, -1);
+        }));
+        assert!(text.contains("ray: direction") && text.contains("not a usable ray direction"), "{text}");
+    }
+    let mut d = std::panic::AssertUnwindSafe(d);
+    let text = panic_text(std::panic::catch_unwind(move || {
+        let (mut dist, mut geom) = ([0.0; 2], [0i32; 2]);
+        d.multi_ray(&m, [0.0, 0.0, 1.0], &[0.0, 0.0, -1.0, 0.0, 0.0, 0.0], None, true, -1, 4.0, &mut dist, &mut geom);
+    }));
+    assert!(text.contains("multi_ray: direction"), "{text}");
+    assert_eq!(lpnav_mujoco::log::last_error(), None, "MuJoCo itself raised nothing");
+}
+
 /// Runs this test binary's test `name` again as a child process with
 /// `LPNAV_MJ_CHILD` set, in `cwd`; returns (status, stderr).
 fn child(name: &str, cwd: &std::path::Path) -> (std::process::ExitStatus, String) {

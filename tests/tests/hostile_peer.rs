@@ -370,7 +370,7 @@ fn a_running_actor_follows_a_new_learner_and_counts_hostile_weights() {
 /// Bad settings in a config file: the processes exit with an error naming
 /// the section and field (a NaN timeout used to panic in `Duration`).
 #[test]
-fn learner_and_actor_processes_refuse_bad_config_fields_by_name() {
+fn train_learner_and_actor_processes_refuse_bad_config_fields_by_name() {
     let dir = tempfile::tempdir().unwrap();
     for (command, body, field) in [
         (
@@ -394,6 +394,11 @@ fn learner_and_actor_processes_refuse_bad_config_fields_by_name() {
             "[actor]\nweights_wait_s = inf\n",
             "[actor] weights_wait_s",
         ),
+        // Still in `[run]`: the supervisor's waits.
+        ("train", "restart_backoff_s = nan\n", "[run] restart_backoff_s"),
+        ("train", "learner_stop_timeout_s = -5.0\n", "[run] learner_stop_timeout_s"),
+        ("train", "actor_healthy_after_s = inf\n", "[run] actor_healthy_after_s"),
+        ("train", "restart_backoff_max_s = 0.5\n", "[run] restart_backoff_max_s"),
     ] {
         let path = dir.path().join("bad.toml");
         std::fs::write(
@@ -410,12 +415,12 @@ fn learner_and_actor_processes_refuse_bad_config_fields_by_name() {
         } else {
             "--connect"
         };
-        let out = Command::new(DRIVER)
-            .args([command, "--config"])
-            .arg(&path)
-            .args([flag, ep.as_str()])
-            .output()
-            .expect("run driver");
+        let mut cmd = Command::new(DRIVER);
+        cmd.args([command, "--config"]).arg(&path);
+        if command != "train" {
+            cmd.args([flag, ep.as_str()]);
+        }
+        let out = cmd.output().expect("run driver");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{command} with {body:?} ran");
         assert!(stderr.contains(field), "{command} with {body:?}: {stderr}");

@@ -49,7 +49,7 @@ class Reader:
 
 
 # lpnav_proto::SCHEMA_VERSION this client was written for.
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 
 
 def decode(data):

@@ -3,7 +3,7 @@
 //! CycloneDDS, the menagerie G1 mesh model stepped in MuJoCo at 500 Hz from
 //! each LowCmd's PD targets, every command's CRC checked with the SDK's CRC
 //! utility). Both run in a network namespace of the test's own (DDS
-//! discovers by multicast on its loopback), with the committed campaign
+//! discovers by multicast on its loopback), with the campaign's deploy
 //! backbone. Needs root and `LPNAV_PYTHON=1 scripts/setup.sh`.
 use anyhow::{ensure, Context, Result};
 use lpnav_tests::cluster::{Cluster, Proc};
@@ -37,9 +37,12 @@ fn realtime_granted() -> bool {
     granted
 }
 
-/// The newest committed backbone of the G1 campaign.
+/// The campaign's deploy backbone: the newest checkpoint that held the
+/// stand on the mesh model (`results/g1_backbone/deploy/`, see its README).
+/// The training checkpoint beside it is the newest, for `--resume`; it need
+/// not transfer to the mesh model yet.
 fn backbone() -> Result<PathBuf> {
-    let dir = lpnav_tests::repo_root().join("results/g1_backbone/checkpoints");
+    let dir = lpnav_tests::repo_root().join("results/g1_backbone/deploy");
     let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
         .with_context(|| format!("reading {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))

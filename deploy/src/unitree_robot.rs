@@ -211,18 +211,14 @@ impl UnitreeRobot {
             builder.build().map_err(|e| setup(format!("joining DDS domain {}: {e:?}", cfg.domain_id)))?;
         // Readers best effort, the writer reliable: each matches a peer of
         // either kind (Cyclone's defaults, which Unitree's SDK keeps).
-        let best_effort = QosPolicyBuilder::new()
-            .reliability(policy::Reliability::BestEffort)
-            .history(policy::History::KeepLast { depth: 8 })
-            .build();
+        let best_effort_keeping =
+            |depth| QosPolicyBuilder::new().reliability(policy::Reliability::BestEffort).history(policy::History::KeepLast { depth }).build();
+        let best_effort = best_effort_keeping(8);
         // Every LowState is CRC-checked, so none may be overwritten between
         // two loop steps: 64 deep is 128 ms at 500 Hz, past the silence
         // limit. (8 deep lost the oldest 2 of the 10 a 50 Hz step drains,
         // always at the same phase, and with them every corrupted state.)
-        let every_state = QosPolicyBuilder::new()
-            .reliability(policy::Reliability::BestEffort)
-            .history(policy::History::KeepLast { depth: 64 })
-            .build();
+        let every_state = best_effort_keeping(64);
         let reliable = QosPolicyBuilder::new()
             .reliability(policy::Reliability::Reliable { max_blocking_time: Duration::from_millis(5).into() })
             .history(policy::History::KeepLast { depth: 1 })

@@ -192,10 +192,9 @@ pub fn check_arrival(
     Ok(())
 }
 
-/// What the learner broadcasts: the policy, or everything with
-/// `broadcast_critic`.
-/// The weights of `ppo`'s current version, with the receipts of the chunks
-/// taken so far (what on-policy actors wait on).
+/// What the learner broadcasts: the policy (or everything with
+/// `broadcast_critic`) of `ppo`'s current version, with the receipts of the
+/// chunks taken so far (what on-policy actors wait on).
 fn broadcast_weights(
     ppo: &Ppo<BackboneActorCritic>,
     cfg: &LearnerConfig,

@@ -23,18 +23,21 @@ fn standin_python() -> Result<PathBuf> {
     Ok(python)
 }
 
-/// Whether this process may start one under `chrt --rr 10`.
+/// Whether this process may start one under `chrt --rr 10` (asked once).
 fn realtime_granted() -> bool {
-    let granted = std::process::Command::new("chrt")
-        .args(["--rr", "10", "true"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !granted {
-        eprintln!("unitree_dds: chrt --rr is refused here; the stand-in runs at normal priority");
-    }
-    granted
+    static GRANTED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *GRANTED.get_or_init(|| {
+        let granted = std::process::Command::new("chrt")
+            .args(["--rr", "10", "true"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if !granted {
+            eprintln!("unitree_dds: chrt --rr is refused here; the stand-in runs at normal priority");
+        }
+        granted
+    })
 }
 
 /// The campaign's deploy backbone: the newest checkpoint that held the

@@ -40,12 +40,27 @@ pub enum RobotKind {
     Unitree,
 }
 
+/// Which MuJoCo model the `sim` robot runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimModel {
+    /// The training model (primitive colliders, no meshes): what the
+    /// backbone was trained on.
+    Training,
+    /// The menagerie's `g1.xml` with its mesh colliders in the same scene:
+    /// sim2sim off the training model.
+    Mesh,
+}
+
 /// `lpnav deploy`: the runtime on the simulated G1 or a real one.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DeployArgs {
     /// The robot: `sim` (MuJoCo here) or `unitree` (a G1 over DDS).
     #[arg(long, value_enum, default_value = "sim")]
     pub robot: RobotKind,
+    /// The `sim` robot's MuJoCo model: `training` or `mesh`.
+    #[arg(long, value_enum, default_value = "training")]
+    pub model: SimModel,
     /// Deploy settings (TOML, e.g. configs/deploy.toml); defaults otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -72,6 +87,8 @@ pub struct DeployArgs {
     /// ... or a generated family (flat, open_wall, indoor) with --seed.
     #[arg(long, value_parser = family, default_value = "flat")]
     pub family: LayoutFamily,
+    /// Seeds the generated layout and the sim robot's draws (its start
+    /// pose and ToF noise, added to the config's `[sim] seed`).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Source segment of the keys: telemetry on lpnav/<source>/telemetry/<stream>, goals on lpnav/<source>/goal.
@@ -130,13 +147,28 @@ pub fn run_deploy(args: &DeployArgs) -> anyhow::Result<()> {
         None => DeployConfig::default(),
     };
     cfg.validate()?;
+    anyhow::ensure!(
+        args.robot == RobotKind::Sim || args.model == SimModel::Training,
+        "--model {:?} picks the sim robot's MuJoCo model; it does not apply to --robot unitree",
+        args.model
+    );
     let model = lpnav_sim::scene::load_training_model(16, &lpnav_sim::scene::default_cache_dir())?;
     match args.robot {
         RobotKind::Sim => {
             let layout = scene(args)?;
-            let robot = SimRobot::new(&model, &cfg.robot, &cfg.nav.sensors, &layout, cfg.sim.clone())?;
+            let sim_cfg = crate::sim_robot::SimRobotConfig { seed: cfg.sim.seed.wrapping_add(args.seed), ..cfg.sim.clone() };
+            let robot = match args.model {
+                SimModel::Training => SimRobot::new(&model, &cfg.robot, &cfg.nav.sensors, &layout, sim_cfg)?,
+                SimModel::Mesh => {
+                    let mesh = lpnav_sim::scene::load_mesh_model(16).context("loading the mesh G1")?;
+                    let mut robot = SimRobot::new(&mesh, &cfg.robot, &cfg.nav.sensors, &layout, sim_cfg)?;
+                    let mut training = model.try_clone().ok_or_else(|| anyhow!("copying the G1 model failed"))?;
+                    robot.use_joint_table_of(&lpnav_sim::robot::G1::configure(&mut training, &cfg.robot)?)?;
+                    robot
+                }
+            };
             let joints = JointTable::from_g1(robot.g1());
-            let label = format!("sim G1 on a {:?} scene", layout.family);
+            let label = format!("sim G1 ({:?} model) on a {:?} scene", args.model, layout.family);
             if let Some(out) = &args.out {
                 std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
                 // For `lpnav record --layout`: the obstacles as a Foxglove scene.

@@ -24,13 +24,20 @@ pub struct SimRobotConfig {
     /// Contact force above which a touch counts as a hard collision, N
     /// (the training termination's threshold).
     pub hard_collision_force_n: f64,
-    /// Noise seed of the ToF sensors.
+    /// Seed of the robot's draws: its start pose and the ToF noise.
+    /// `lpnav deploy --seed S` adds S, so one config gives ten different
+    /// starts for ten seeds.
     pub seed: u64,
+    /// Each joint starts up to this far (uniform) off the nominal pose, rad.
+    /// 0.02: a robot lowered off its gantry never stands on the exact pose
+    /// either, and without it every seed of a flat-ground run is the same
+    /// run (the backbone and the physics are deterministic).
+    pub start_joint_noise_rad: f64,
 }
 
 impl Default for SimRobotConfig {
     fn default() -> Self {
-        Self { physics_dt: 0.005, hard_collision_force_n: 350.0, seed: 0 }
+        Self { physics_dt: 0.005, hard_collision_force_n: 350.0, seed: 0, start_joint_noise_rad: 0.02 }
     }
 }
 
@@ -64,6 +71,12 @@ impl SimRobot {
         if !(cfg.physics_dt > 0.0 && cfg.physics_dt.is_finite()) {
             return Err(setup(format!("sim.physics_dt = {} must be a positive number of seconds", cfg.physics_dt)));
         }
+        if !(cfg.start_joint_noise_rad >= 0.0 && cfg.start_joint_noise_rad.is_finite()) {
+            return Err(setup(format!(
+                "sim.start_joint_noise_rad = {} must be a non-negative angle in rad",
+                cfg.start_joint_noise_rad
+            )));
+        }
         let mut model = base.try_clone().ok_or_else(|| setup("could not copy the MuJoCo model".into()))?;
         model.set_timestep(cfg.physics_dt);
         let g1 = G1::configure(&mut model, robot).map_err(|e| setup(e.to_string()))?;
@@ -73,13 +86,22 @@ impl SimRobot {
         let mut data = Data::new(&model);
         let sp = layout.spawn;
         g1.reset_pose(&model, &mut data, sp.x as f64, sp.y as f64, sp.yaw as f64);
+        let mut rng = seeded_rng(cfg.seed);
+        if cfg.start_joint_noise_rad > 0.0 {
+            use rand::Rng;
+            let noise = cfg.start_joint_noise_rad;
+            let qpos = data.qpos_mut();
+            for &adr in &g1.qpos_adr {
+                qpos[adr] += rng.random_range(-noise..=noise);
+            }
+        }
         pool.apply(&mut model, &mut data, layout).map_err(|e| setup(e.to_string()))?;
         data.forward(&model);
         let mut state = RobotState::default();
         RobotState::read(&model, &data, &g1, &mut state);
         let gains = (g1.kp.clone(), g1.kd.clone());
         let mut robot = Self {
-            rng: seeded_rng(cfg.seed),
+            rng,
             cfg,
             pool_geoms: pool.geoms.clone(),
             layout: layout.clone(),
@@ -95,6 +117,30 @@ impl SimRobot {
         };
         robot.sense(0.0);
         Ok(robot)
+    }
+
+    /// Runs this robot with another model's joint table: its nominal pose,
+    /// PD gains and action scale. The mesh G1 derives other gains from its
+    /// own armature (0.01 on every joint, where the training model has
+    /// 0.0036-0.025), but a real G1 gets the gains the deploy sends, which
+    /// are the training robot's; so sim2sim on the mesh model must too.
+    pub fn use_joint_table_of(&mut self, table: &G1) -> Result<(), RobotError> {
+        if table.joint_names != self.g1.joint_names {
+            return Err(RobotError::Setup {
+                robot: "sim".into(),
+                reason: format!(
+                    "the joint table's joints {:?} are not this model's {:?}",
+                    table.joint_names, self.g1.joint_names
+                ),
+            });
+        }
+        self.g1.q0.clone_from(&table.q0);
+        self.g1.kp.clone_from(&table.kp);
+        self.g1.kd.clone_from(&table.kd);
+        self.g1.action_scale.clone_from(&table.action_scale);
+        set_pd_gains(&mut self.model, &table.kp, &table.kd);
+        self.gains = (table.kp.clone(), table.kd.clone());
+        Ok(())
     }
 
     /// Joint names, actuator order (owned, for building a planner).

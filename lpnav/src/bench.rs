@@ -15,7 +15,8 @@ pub struct BenchArgs {
     /// What to benchmark: `sim` (raw MuJoCo vs the training model),
     /// `deploy` (control-loop step time and telemetry latency), `e2e`
     /// (training env-steps/s with 1 and 2 actor processes) or `chaos`
-    /// (training through zenohd while actors and the router are killed).
+    /// (training through zenohd while actors and the router are killed) or
+    /// `walk` (issue 13's walk table: recorded deploys on flat, per seed).
     what: String,
     /// Simulated seconds per measurement (`sim`, `deploy`).
     #[arg(long, default_value_t = 10.0)]
@@ -38,6 +39,33 @@ pub struct BenchArgs {
     /// The router of the `chaos` run (scripts/setup.sh installs it).
     #[arg(long, default_value = ".deps/zenohd/bin/zenohd")]
     zenohd: std::path::PathBuf,
+    /// Backbone of the `walk` runs (a weights file or PPO checkpoint).
+    #[arg(long)]
+    weights: Option<std::path::PathBuf>,
+    /// Seeds per model of the `walk` runs.
+    #[arg(long, default_value_t = 10)]
+    seeds: u64,
+    /// Sim models of the `walk` runs: training, mesh (comma-separated).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "training,mesh")]
+    models: Vec<lpnav_deploy::cli::SimModel>,
+    /// Body-frame goal X,Y of the `walk` runs, m.
+    #[arg(long, default_value = "10,0", value_delimiter = ',', num_args = 2)]
+    goal: Vec<f32>,
+    /// Commanded speed of the `walk` runs, m/s.
+    #[arg(long, default_value_t = 0.5)]
+    speed: f32,
+    /// Robot seconds of each `walk` run.
+    #[arg(long, default_value_t = 20.0)]
+    duration: f64,
+    /// Deploy/record pairs at once in the `walk` runs.
+    #[arg(long, default_value_t = 5)]
+    jobs: usize,
+    /// Step the `walk` runs as fast as possible instead of in real time.
+    #[arg(long)]
+    no_realtime: bool,
+    /// Output directory of the `walk` runs (recordings, table, pictures).
+    #[arg(long, default_value = "runs/walk")]
+    out: std::path::PathBuf,
 }
 
 struct Row {
@@ -97,6 +125,29 @@ pub fn run(args: BenchArgs) -> Result<()> {
         print!("\n{}", crate::bench_e2e::format_costs(&costs, &rows));
         return Ok(());
     }
+    if args.what == "walk" {
+        let Some(weights) = args.weights.clone() else {
+            anyhow::bail!("lpnav bench walk needs --weights <backbone or checkpoint>");
+        };
+        let &[gx, gy] = args.goal.as_slice() else { anyhow::bail!("--goal takes X,Y") };
+        let opts = crate::bench_walk::WalkOptions {
+            weights,
+            seeds: args.seeds,
+            models: args.models.clone(),
+            goal: [gx, gy],
+            speed: args.speed,
+            duration_s: args.duration,
+            realtime: !args.no_realtime,
+            jobs: args.jobs,
+            min_height_m: 0.45,
+            min_speed_mps: 0.35,
+            min_coverage: 0.95,
+            out: args.out.clone(),
+        };
+        let summary = crate::bench_walk::run_walk(&opts)?;
+        print!("{}", crate::bench_walk::format_summary(&summary));
+        return Ok(());
+    }
     if args.what == "chaos" {
         let scratch = tempfile::tempdir().context("creating a scratch directory")?;
         let opts = crate::bench_chaos::ChaosOptions {
@@ -116,7 +167,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         print!("{}", lpnav_deploy::bench::format_table(&rows));
         return Ok(());
     }
-    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`, `lpnav bench deploy`, `lpnav bench e2e` or `lpnav bench chaos`", args.what);
+    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`, `lpnav bench deploy`, `lpnav bench e2e`, `lpnav bench chaos` or `lpnav bench walk`", args.what);
     lpnav_mujoco::enable_timers();
     let cache = scene::default_cache_dir();
     let t = Instant::now();

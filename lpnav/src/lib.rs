@@ -9,6 +9,7 @@ use std::path::PathBuf;
 pub mod bench;
 pub mod bench_chaos;
 pub mod bench_e2e;
+pub mod bench_walk;
 pub mod demo;
 pub mod render;
 pub mod supervise;
@@ -26,7 +27,7 @@ enum Command {
     /// The G1 training model standing and stepping under PD control (a smoke
     /// check of MuJoCo, the model and the box pool; prints a timing summary).
     Demo(demo::DemoArgs),
-    /// Benchmarks that print a table (`sim`, `deploy`, `e2e`).
+    /// Benchmarks that print a table (`sim`, `deploy`, `e2e`, `chaos`, `walk`).
     Bench(bench::BenchArgs),
     /// Print observation layouts (named terms with sizes and offsets).
     Describe {

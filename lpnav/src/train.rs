@@ -120,6 +120,7 @@ impl TrainFile {
         lpnav_proto::keys::segment("run id", &self.run.name).context("`[run] name`")?;
         anyhow::ensure!(self.run.actors <= 1024, "`[run] actors` = {}: at most 1024 actor processes", self.run.actors);
         self.run.validate()?;
+        self.env.randomization.validate("env.randomization").map_err(anyhow::Error::msg)?;
         self.actor.validate()?;
         self.learner.validate()?;
         self.ppo.validate().context("`[ppo]`")?;

@@ -274,6 +274,8 @@ impl Model {
         geom_conaffinity, geom_conaffinity_mut, geom_conaffinity, ngeom, 1, i32);
     model_array!(/// Geom colours, 4 per geom.
         geom_rgba, geom_rgba_mut, geom_rgba, ngeom, 4, f32);
+    model_array!(/// Friction (sliding, torsional, rolling), 3 per geom.
+        geom_friction, geom_friction_mut, geom_friction, ngeom, 3, f64);
     model_array!(/// Address of each joint's first qpos entry.
         jnt_qposadr, jnt_qposadr, njnt, 1, i32);
     model_array!(/// Address of each joint's first dof.
@@ -296,6 +298,8 @@ impl Model {
         dof_armature, dof_armature_mut, dof_armature, nv, 1, f64);
     model_array!(/// Damping per dof.
         dof_damping, dof_damping_mut, dof_damping, nv, 1, f64);
+    model_array!(/// Dry friction (frictionloss) per dof, N m.
+        dof_frictionloss, dof_frictionloss_mut, dof_frictionloss, nv, 1, f64);
     model_array!(/// Transmission target (joint id, unused) per actuator.
         actuator_trnid, actuator_trnid, nu, 2, i32);
     model_array!(/// Gain parameters, 10 per actuator.

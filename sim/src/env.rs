@@ -8,6 +8,7 @@
 //! through the shared safety filter against the 12 Hz-held rays.
 use crate::layouts::{self, LayoutConfig, ObstaclePool};
 use crate::obs::{self, HEIGHT_SCAN};
+use crate::randomize::{DomainRandomization, Randomizer};
 use crate::robot::{RobotConfig, G1};
 use crate::state::RobotState;
 use crate::tof::TofCaster;
@@ -67,6 +68,9 @@ pub struct EnvConfig {
     /// nominal route length L_obj of navigation episodes and which layouts
     /// count as reachable.
     pub teacher: lpnav_teacher::TeacherConfig,
+    /// Per-episode physics, start-pose and push randomisation (all off by
+    /// default; see [`crate::randomize`]).
+    pub randomization: DomainRandomization,
 }
 
 impl Default for EnvConfig {
@@ -85,6 +89,7 @@ impl Default for EnvConfig {
             layouts: LayoutConfig::default(),
             nav: NavConfig::default(),
             teacher: lpnav_teacher::TeacherConfig::default(),
+            randomization: DomainRandomization::default(),
         }
     }
 }
@@ -109,6 +114,8 @@ pub enum EnvError {
     Reward(#[from] lpnav_nav::InputError),
     #[error("copying the model failed (out of memory?)")]
     ModelCopy,
+    #[error("config: {0}")]
+    Randomization(String),
     #[error("action for env {env} has {found} values, the G1 takes 29")]
     ActionSize { env: usize, found: usize },
 }
@@ -148,6 +155,7 @@ pub struct G1Env {
     sums: RewardSums,
     termination: Termination,
     command_source: Box<dyn CommandSource + Send>,
+    randomizer: Randomizer,
     rng: NavRng,
     layout: LayoutSpec,
     layout_seed: u64,
@@ -190,9 +198,11 @@ impl G1Env {
     /// An env on its own copy of `base` (the compiled training model).
     pub fn new(base: &Model, cfg: &EnvConfig, index: usize) -> Result<Self, EnvError> {
         cfg.nav.validate()?;
+        cfg.randomization.validate("env.randomization").map_err(EnvError::Randomization)?;
         let mut model = base.try_clone().ok_or(EnvError::ModelCopy)?;
         model.set_timestep(cfg.physics_dt);
         let g1 = G1::configure(&mut model, &cfg.robot)?;
+        let randomizer = Randomizer::new(&model, &g1, &cfg.randomization);
         let pool = ObstaclePool::find(&model);
         let geometry = RayGeometry::new(&cfg.nav.sensors.grid, &cfg.nav.sensors.mounts);
         let caster = TofCaster::from_geometry(&geometry, cfg.nav.sensors.grid.range_m).with_floor(cfg.nav.sensors.floor.returns);
@@ -210,6 +220,7 @@ impl G1Env {
             sums,
             termination: Termination::new(cfg.nav.termination.clone())?,
             command_source: cfg.nav.command.build()?,
+            randomizer,
             rng: NavRng::seed_from_u64(seed),
             layout: layouts::generate(&cfg.layouts, cfg.family, seed),
             layout_seed: seed,
@@ -249,8 +260,11 @@ impl G1Env {
             pool,
             caster,
         };
-        env.reset()?;
+        // The swing-height zero comes from the exact nominal pose, before any
+        // start-pose noise of the first episode.
+        env.g1.reset_pose(&env.model, &mut env.data, 0.0, 0.0, 0.0);
         env.foot_rest_z = env.g1.feet.iter().map(|&f| env.data.xpos(f)[2] as f32).fold(f32::INFINITY, f32::min);
+        env.reset()?;
         Ok(env)
     }
 
@@ -296,7 +310,9 @@ impl G1Env {
         self.layout = layout;
         self.route_length = route_length;
         let sp = self.layout.spawn;
+        self.randomizer.randomize_model(&mut self.model, &mut self.rng);
         self.g1.reset_pose(&self.model, &mut self.data, sp.x as f64, sp.y as f64, sp.yaw as f64);
+        self.randomizer.randomize_start(&self.model, &mut self.data, &self.g1, &mut self.rng);
         self.pool.apply(&mut self.model, &mut self.data, &self.layout)?;
         self.data.forward(&self.model);
         RobotState::read(&self.model, &self.data, &self.g1, &mut self.state);
@@ -401,6 +417,7 @@ impl G1Env {
         }
         self.g1.targets(&self.action, &mut self.targets);
         self.data.ctrl_mut().copy_from_slice(&self.targets);
+        self.randomizer.maybe_push(&mut self.data, &mut self.rng);
         for _ in 0..self.cfg.decimation {
             self.data.step(&self.model);
         }

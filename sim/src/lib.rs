@@ -6,7 +6,8 @@
 //! ([`robot`]), seeded task layouts placed into the box pool without
 //! recompiling ([`layouts`]), reading the physical state and classifying
 //! contacts ([`state`]), casting the three ToF groups with MuJoCo rays
-//! ([`tof`]) and the observation layouts as named terms ([`obs`]).
+//! ([`tof`]), the observation layouts as named terms ([`obs`]) and the
+//! per-episode domain randomisation of the physics ([`randomize`]).
 //! Physics-free navigation logic (commands, safety filter, rewards,
 //! metrics, proxy body) lives in `lpnav-nav`.
 //!
@@ -26,6 +27,7 @@
 pub mod env;
 pub mod layouts;
 pub mod obs;
+pub mod randomize;
 pub mod render;
 pub mod robot;
 pub mod scene;

@@ -10,6 +10,22 @@ pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// The campaign's deploy backbone: the newest checkpoint in
+/// `results/g1_backbone/deploy/` (the newest that held the stand on the
+/// mesh model, see its README; the training checkpoint beside it is for
+/// `--resume` and need not transfer yet).
+pub fn deploy_backbone() -> anyhow::Result<PathBuf> {
+    use anyhow::Context;
+    let dir = repo_root().join("results/g1_backbone/deploy");
+    let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
+        .collect();
+    found.sort();
+    found.pop().with_context(|| format!("no checkpoint in {}", dir.display()))
+}
+
 /// `cargo` as the test harness was started with.
 pub fn cargo() -> std::process::Command {
     std::process::Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))

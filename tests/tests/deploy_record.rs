@@ -123,3 +123,56 @@ fn sim_robot_runtime_and_recorder_as_processes_then_replay() {
     assert!(received == original, "replayed bytes equal the recorded ones, in order");
     let _ = watcher_bus.close();
 }
+
+/// Issue 13's walk table as `lpnav bench walk` measures it: per model and
+/// seed a separate `lpnav deploy` and `lpnav record` on the default local
+/// bus, scored from the recording. The scores must agree with what each
+/// deploy reported of itself, the seeds must be different runs, and the
+/// committed deploy backbone must stay up on both models.
+#[test]
+fn walk_bench_scores_each_recorded_deploy_and_agrees_with_the_deploys_own_report() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let weights = lpnav_tests::deploy_backbone().expect("the committed deploy backbone");
+    let out = dir.path().join("walk");
+    let run = Command::new(DRIVER)
+        .args(["bench", "walk", "--weights"])
+        .arg(&weights)
+        .args(["--seeds", "2", "--models", "training,mesh", "--duration", "4", "--jobs", "4", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run lpnav bench walk");
+    let text = format!("{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    println!("{text}");
+    assert!(run.status.success(), "lpnav bench walk failed: {text}");
+    assert!(text.contains("training model:") && text.contains("mesh model:"), "a tally per model: {text}");
+    let mut rows = csv::Reader::from_path(out.join("walk.csv")).expect("walk.csv");
+    let rows: Vec<std::collections::HashMap<String, String>> = rows.deserialize().map(|r| r.expect("a row")).collect();
+    assert_eq!(rows.len(), 4, "2 seeds x 2 models");
+    let num = |row: &std::collections::HashMap<String, String>, k: &str| -> f64 { row[k].parse().unwrap_or(f64::NAN) };
+    for row in &rows {
+        let name = format!("{}-seed{}", row["model"], row["seed"]);
+        assert!(num(row, "coverage") >= 0.95, "{name}: recorded {} of the 50 Hz stream", row["coverage"]);
+        assert_eq!(row["samples"], "200", "{name}: 4 s at 50 Hz, every step recorded");
+        // The deploy's own summary line: "distance to goal: D m".
+        let log = std::fs::read_to_string(out.join(format!("{name}.deploy.log"))).expect("deploy log");
+        let reported: f64 = log
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("distance to goal: ")?.strip_suffix(" m")?.parse().ok())
+            .unwrap_or_else(|| panic!("{name}: no distance in the deploy's summary:\n{log}"));
+        let scored = num(row, "final_distance_to_goal_m");
+        assert!((scored - reported).abs() < 0.05, "{name}: the recording ends {scored} m from the goal, the deploy says {reported}");
+        assert!(num(row, "min_base_height_m") > 0.45, "{name}: the deploy backbone stays up: {row:?}");
+        assert!(log.contains(&format!("({} model)", if row["model"] == "mesh" { "Mesh" } else { "Training" })), "{name}: {log}");
+    }
+    for model in ["training", "mesh"] {
+        let d: Vec<f64> = rows.iter().filter(|r| r["model"] == model).map(|r| num(r, "distance_m")).collect();
+        assert!((d[0] - d[1]).abs() > 1e-4, "{model}: seeds 0 and 1 walked the same path ({d:?}): the seed changes nothing");
+    }
+    for png in ["paths.png", "heights.png"] {
+        let bytes = std::fs::read(out.join(png)).expect(png);
+        assert!(bytes.starts_with(b"\x89PNG"), "{png} is a PNG");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("json");
+    assert_eq!(summary["rows"].as_array().map(|r| r.len()), Some(4));
+}

@@ -399,6 +399,17 @@ fn train_learner_and_actor_processes_refuse_bad_config_fields_by_name() {
         ("train", "learner_stop_timeout_s = -5.0\n", "[run] learner_stop_timeout_s"),
         ("train", "actor_healthy_after_s = inf\n", "[run] actor_healthy_after_s"),
         ("train", "restart_backoff_max_s = 0.5\n", "[run] restart_backoff_max_s"),
+        // Domain randomisation ranges.
+        (
+            "train",
+            "[env.randomization]\nfriction_scale = [1.2, 0.4]\n",
+            "env.randomization.friction_scale",
+        ),
+        (
+            "train",
+            "[env.randomization]\npush_speed_mps = 0.5\npush_interval_s = [0.0, 2.0]\n",
+            "env.randomization.push_interval_s",
+        ),
     ] {
         let path = dir.path().join("bad.toml");
         std::fs::write(

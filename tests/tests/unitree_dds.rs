@@ -40,21 +40,6 @@ fn realtime_granted() -> bool {
     })
 }
 
-/// The campaign's deploy backbone: the newest checkpoint that held the
-/// stand on the mesh model (`results/g1_backbone/deploy/`, see its README).
-/// The training checkpoint beside it is the newest, for `--resume`; it need
-/// not transfer to the mesh model yet.
-fn backbone() -> Result<PathBuf> {
-    let dir = lpnav_tests::repo_root().join("results/g1_backbone/deploy");
-    let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .with_context(|| format!("reading {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
-        .collect();
-    found.sort();
-    found.pop().with_context(|| format!("no checkpoint in {}", dir.display()))
-}
-
 /// One robot host: a namespace whose loopback carries multicast, the ray
 /// geometry file and a deploy config on DDS domain 1.
 struct Bench {
@@ -115,7 +100,7 @@ impl Bench {
             .map(|s| s.to_string())
             .collect();
         args.extend(["--config".into(), self.path("deploy.toml").display().to_string()]);
-        args.extend(["--weights".into(), backbone()?.display().to_string()]);
+        args.extend(["--weights".into(), lpnav_tests::deploy_backbone()?.display().to_string()]);
         args.extend(extra.iter().map(|s| s.to_string()));
         self.cluster.spawn("g1", label, DRIVER, &args)
     }

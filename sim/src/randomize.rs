@@ -1,0 +1,218 @@
+//! Domain randomisation of the training model, per episode: the physics a
+//! backbone must not depend on (friction, joint dry friction, rotor
+//! armature, payload, servo gains), a perturbed start pose and pushes.
+//!
+//! Why: a backbone trained on one exact model learns that model. The
+//! menagerie's mesh G1 differs from the training model in exactly these
+//! places (armature 0.01 on every joint against 0.0036-0.025, frictionloss
+//! 0.3 against 0.1, four 5 mm foot spheres of friction 0.6 against a foot
+//! box of friction 1), and a real G1 differs again. mjlab and Isaac Lab
+//! randomise the same quantities for their G1 velocity tasks.
+//!
+//! Every term is off by default (the paper's setting); a config turns each
+//! on with its own range, so an ablation is a config change:
+//!
+//! ```toml
+//! [env.randomization]
+//! friction_scale = [0.4, 1.2]
+//! push_speed_mps = 0.4
+//! ```
+//!
+//! Nothing is drawn for a term that is off, so a config without
+//! randomisation steps exactly as before it existed.
+use crate::robot::{set_pd_gains, G1};
+use lpnav_mujoco::{Data, Model, ObjType};
+use lpnav_nav::NavRng;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// The ranges; `[1, 1]` scales and `0` amplitudes are off.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DomainRandomization {
+    /// Each joint starts up to this far (uniform) off the nominal pose, rad.
+    pub reset_joint_noise_rad: f64,
+    /// Scale of the sliding friction of the floor and every robot collider,
+    /// one draw per episode. MuJoCo takes the larger of two geoms' friction
+    /// (or the higher-priority geom's), so both sides scale together.
+    pub friction_scale: [f64; 2],
+    /// Dry friction of each actuated joint, N m, drawn per joint and
+    /// episode; `[0, 0]` keeps the model's own (training model 0.1, mesh 0.3).
+    pub joint_frictionloss_nm: [f64; 2],
+    /// Scale of each actuated joint's rotor armature, drawn per joint.
+    pub armature_scale: [f64; 2],
+    /// Mass added to the torso, kg (a payload or a battery's spread).
+    pub torso_mass_add_kg: [f64; 2],
+    /// Scale of the servos' stiffness and damping, drawn per joint: the
+    /// policy's action scale stays the nominal one, as on a robot whose
+    /// motors are a little off their datasheet.
+    pub pd_gain_scale: [f64; 2],
+    /// Seconds between pushes, drawn uniformly after each push.
+    pub push_interval_s: [f64; 2],
+    /// Largest planar velocity change of a push, m/s, each axis uniform in
+    /// +-this; 0 = no pushes.
+    pub push_speed_mps: f64,
+}
+
+impl Default for DomainRandomization {
+    fn default() -> Self {
+        Self {
+            reset_joint_noise_rad: 0.0,
+            friction_scale: [1.0, 1.0],
+            joint_frictionloss_nm: [0.0, 0.0],
+            armature_scale: [1.0, 1.0],
+            torso_mass_add_kg: [0.0, 0.0],
+            pd_gain_scale: [1.0, 1.0],
+            push_interval_s: [4.0, 8.0],
+            push_speed_mps: 0.0,
+        }
+    }
+}
+
+impl DomainRandomization {
+    /// Refuses a range that is reversed, not finite or out of its domain,
+    /// naming the field as it is written under `prefix`.
+    pub fn validate(&self, prefix: &str) -> Result<(), String> {
+        let range = |name: &str, [lo, hi]: [f64; 2], min: f64| -> Result<(), String> {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi && lo >= min) {
+                return Err(format!("{prefix}.{name} = [{lo}, {hi}] must be a finite range lo <= hi with lo >= {min}"));
+            }
+            Ok(())
+        };
+        let amplitude = |name: &str, v: f64| -> Result<(), String> {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{prefix}.{name} = {v} must be a finite amplitude >= 0"));
+            }
+            Ok(())
+        };
+        let scale = |name: &str, r: [f64; 2]| -> Result<(), String> {
+            range(name, r, 0.0)?;
+            if r[0] <= 0.0 {
+                return Err(format!("{prefix}.{name} = [{}, {}]: a scale must stay above 0", r[0], r[1]));
+            }
+            Ok(())
+        };
+        amplitude("reset_joint_noise_rad", self.reset_joint_noise_rad)?;
+        scale("friction_scale", self.friction_scale)?;
+        range("joint_frictionloss_nm", self.joint_frictionloss_nm, 0.0)?;
+        scale("armature_scale", self.armature_scale)?;
+        range("torso_mass_add_kg", self.torso_mass_add_kg, f64::NEG_INFINITY)?;
+        scale("pd_gain_scale", self.pd_gain_scale)?;
+        amplitude("push_speed_mps", self.push_speed_mps)?;
+        if self.push_speed_mps > 0.0 {
+            range("push_interval_s", self.push_interval_s, 0.0)?;
+            if self.push_interval_s[0] <= 0.0 {
+                return Err(format!(
+                    "{prefix}.push_interval_s = [{}, {}] must be positive when pushes are on",
+                    self.push_interval_s[0], self.push_interval_s[1]
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn is_on(&self) -> bool {
+        *self != Self { push_interval_s: self.push_interval_s, ..Self::default() }
+    }
+}
+
+/// The model's own values, restored before each episode's draw.
+#[derive(Debug, Clone)]
+pub struct Randomizer {
+    cfg: DomainRandomization,
+    /// Geoms whose friction scales: the floor and the robot's colliders.
+    friction_geoms: Vec<usize>,
+    friction: Vec<f64>,
+    /// dof of each actuated joint.
+    dofs: Vec<usize>,
+    frictionloss: Vec<f64>,
+    armature: Vec<f64>,
+    torso: usize,
+    torso_mass: f64,
+    kp: Vec<f64>,
+    kd: Vec<f64>,
+    next_push_s: f64,
+}
+
+/// Uniform in `[lo, hi]`, and no draw when the range is a point.
+fn draw(rng: &mut NavRng, [lo, hi]: [f64; 2]) -> f64 {
+    if hi > lo {
+        rng.random_range(lo..=hi)
+    } else {
+        lo
+    }
+}
+
+impl Randomizer {
+    /// Remembers `model`'s nominal values of everything `cfg` may change.
+    pub fn new(model: &Model, g1: &G1, cfg: &DomainRandomization) -> Self {
+        let mut friction_geoms = g1.collider_geoms.clone();
+        friction_geoms.extend(model.id(ObjType::Geom, "floor"));
+        let friction = friction_geoms.iter().map(|&g| model.geom_friction()[3 * g]).collect();
+        let dofs = g1.dof_adr.clone();
+        Self {
+            cfg: cfg.clone(),
+            friction,
+            friction_geoms,
+            frictionloss: dofs.iter().map(|&d| model.dof_frictionloss()[d]).collect(),
+            armature: dofs.iter().map(|&d| model.dof_armature()[d]).collect(),
+            dofs,
+            torso: g1.torso,
+            torso_mass: model.body_mass()[g1.torso],
+            kp: g1.kp.clone(),
+            kd: g1.kd.clone(),
+            next_push_s: f64::INFINITY,
+        }
+    }
+
+    /// Draws this episode's physics into `model` (before the reset pose).
+    pub fn randomize_model(&mut self, model: &mut Model, rng: &mut NavRng) {
+        let c = self.cfg.clone();
+        if !c.is_on() {
+            return;
+        }
+        let scale = draw(rng, c.friction_scale);
+        for (&g, &f) in self.friction_geoms.iter().zip(&self.friction) {
+            model.geom_friction_mut()[3 * g] = f * scale;
+        }
+        for (i, &d) in self.dofs.iter().enumerate() {
+            model.dof_frictionloss_mut()[d] =
+                if c.joint_frictionloss_nm[1] > 0.0 { draw(rng, c.joint_frictionloss_nm) } else { self.frictionloss[i] };
+            model.dof_armature_mut()[d] = self.armature[i] * draw(rng, c.armature_scale);
+        }
+        model.body_mass_mut()[self.torso] = self.torso_mass + draw(rng, c.torso_mass_add_kg);
+        let gains: Vec<f64> = self.kp.iter().map(|_| draw(rng, c.pd_gain_scale)).collect();
+        let kp: Vec<f64> = self.kp.iter().zip(&gains).map(|(k, s)| k * s).collect();
+        let kd: Vec<f64> = self.kd.iter().zip(&gains).map(|(k, s)| k * s).collect();
+        set_pd_gains(model, &kp, &kd);
+    }
+
+    /// Perturbs the start pose (after the reset pose) and schedules the
+    /// first push.
+    pub fn randomize_start(&mut self, model: &Model, data: &mut Data, g1: &G1, rng: &mut NavRng) {
+        let noise = self.cfg.reset_joint_noise_rad;
+        if noise > 0.0 {
+            let qpos = data.qpos_mut();
+            for &adr in &g1.qpos_adr {
+                qpos[adr] += rng.random_range(-noise..=noise);
+            }
+            data.forward(model);
+        }
+        self.next_push_s =
+            if self.cfg.push_speed_mps > 0.0 { data.time() + draw(rng, self.cfg.push_interval_s) } else { f64::INFINITY };
+    }
+
+    /// Pushes the base when its time has come: a planar velocity kick.
+    pub fn maybe_push(&mut self, data: &mut Data, rng: &mut NavRng) -> bool {
+        if data.time() < self.next_push_s {
+            return false;
+        }
+        let v = self.cfg.push_speed_mps;
+        let (dx, dy) = (rng.random_range(-v..=v), rng.random_range(-v..=v));
+        let qvel = data.qvel_mut();
+        qvel[0] += dx;
+        qvel[1] += dy;
+        self.next_push_s = data.time() + draw(rng, self.cfg.push_interval_s);
+        true
+    }
+}

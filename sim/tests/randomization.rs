@@ -1,0 +1,129 @@
+//! Domain randomisation on the real MuJoCo G1: each term moves exactly the
+//! model values it names, inside its range, a fresh draw per episode; pushes
+//! kick the base; a config without randomisation draws nothing; bad ranges
+//! are refused by name.
+use lpnav_mujoco::{Data, Model, ObjType};
+use lpnav_nav::seeded_rng;
+use lpnav_sim::randomize::{DomainRandomization, Randomizer};
+use lpnav_sim::robot::{RobotConfig, G1};
+use lpnav_sim::scene;
+use rand::Rng;
+
+fn g1_model() -> (Model, G1) {
+    let base = scene::load_training_model(16, &std::env::temp_dir().join("lpnav-test-cache")).unwrap();
+    let mut model = base.try_clone().unwrap();
+    let g1 = G1::configure(&mut model, &RobotConfig::default()).unwrap();
+    (model, g1)
+}
+
+fn every_term() -> DomainRandomization {
+    DomainRandomization {
+        reset_joint_noise_rad: 0.05,
+        friction_scale: [0.4, 1.2],
+        joint_frictionloss_nm: [0.05, 0.4],
+        armature_scale: [0.5, 2.0],
+        torso_mass_add_kg: [-1.0, 3.0],
+        pd_gain_scale: [0.9, 1.1],
+        push_interval_s: [1.0, 2.0],
+        push_speed_mps: 0.4,
+    }
+}
+
+#[test]
+fn each_term_moves_its_model_values_inside_its_range_and_redraws_per_episode() {
+    let (mut model, g1) = g1_model();
+    let nominal = model.try_clone().unwrap();
+    let floor = model.id(ObjType::Geom, "floor").unwrap();
+    let cfg = every_term();
+    cfg.validate("env.randomization").unwrap();
+    let mut randomizer = Randomizer::new(&model, &g1, &cfg);
+    let mut rng = seeded_rng(3);
+    let mut torso_masses = vec![];
+    for _episode in 0..4 {
+        randomizer.randomize_model(&mut model, &mut rng);
+        let scale = model.geom_friction()[3 * floor] / nominal.geom_friction()[3 * floor];
+        assert!((0.4..=1.2).contains(&scale), "floor friction scale {scale}");
+        for &g in &g1.collider_geoms {
+            let s = model.geom_friction()[3 * g] / nominal.geom_friction()[3 * g];
+            assert!((s - scale).abs() < 1e-12, "collider {g} scaled {s}, the floor {scale}: one draw for both sides");
+        }
+        for &d in &g1.dof_adr {
+            let loss = model.dof_frictionloss()[d];
+            assert!((0.05..=0.4).contains(&loss), "dof {d} frictionloss {loss}");
+            let a = model.dof_armature()[d] / nominal.dof_armature()[d];
+            assert!((0.5..=2.0).contains(&a), "dof {d} armature scale {a}");
+        }
+        let added = model.body_mass()[g1.torso] - nominal.body_mass()[g1.torso];
+        assert!((-1.0..=3.0).contains(&added), "torso mass added {added}");
+        torso_masses.push(added);
+        for (a, &kp) in g1.kp.iter().enumerate() {
+            let s = model.actuator_gainprm()[10 * a] / kp;
+            assert!((0.9..=1.1).contains(&s), "actuator {a} kp scale {s}");
+            let kd = -model.actuator_biasprm()[10 * a + 2] / g1.kd[a];
+            assert!((s - kd).abs() < 1e-9, "actuator {a}: kp and kd scale together ({s} vs {kd})");
+        }
+        // The pelvis (free joint) dofs are not actuated joints: untouched.
+        assert_eq!(&model.dof_armature()[..6], &nominal.dof_armature()[..6]);
+    }
+    torso_masses.dedup();
+    assert_eq!(torso_masses.len(), 4, "a fresh draw each episode: {torso_masses:?}");
+
+    // Start pose and pushes.
+    let mut data = Data::new(&model);
+    g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
+    randomizer.randomize_start(&model, &mut data, &g1, &mut rng);
+    let offsets: Vec<f64> = g1.qpos_adr.iter().zip(&g1.q0).map(|(&adr, q0)| data.qpos()[adr] - q0).collect();
+    assert!(offsets.iter().all(|o| o.abs() <= 0.05), "{offsets:?}");
+    assert!(offsets.iter().any(|o| o.abs() > 1e-4), "the start pose moved");
+    let mut pushes = 0;
+    for _ in 0..(3.0 / model.timestep()) as usize {
+        let before = [data.qvel()[0], data.qvel()[1]];
+        if randomizer.maybe_push(&mut data, &mut rng) {
+            pushes += 1;
+            let kick = [data.qvel()[0] - before[0], data.qvel()[1] - before[1]];
+            assert!(kick.iter().all(|k| k.abs() <= 0.4) && kick.iter().any(|k| k.abs() > 0.0), "{kick:?}");
+        }
+        data.step(&model);
+    }
+    assert!((1..=3).contains(&pushes), "pushes every 1-2 s over 3 s: {pushes}");
+}
+
+#[test]
+fn without_randomisation_nothing_changes_and_nothing_is_drawn() {
+    let (mut model, g1) = g1_model();
+    let nominal = model.try_clone().unwrap();
+    let mut randomizer = Randomizer::new(&model, &g1, &DomainRandomization::default());
+    let mut rng = seeded_rng(9);
+    let mut untouched = seeded_rng(9);
+    randomizer.randomize_model(&mut model, &mut rng);
+    let mut data = Data::new(&model);
+    g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
+    randomizer.randomize_start(&model, &mut data, &g1, &mut rng);
+    for _ in 0..100 {
+        assert!(!randomizer.maybe_push(&mut data, &mut rng));
+        data.step(&model);
+    }
+    assert_eq!(model.geom_friction(), nominal.geom_friction());
+    assert_eq!(model.dof_armature(), nominal.dof_armature());
+    assert_eq!(model.dof_frictionloss(), nominal.dof_frictionloss());
+    assert_eq!(model.body_mass(), nominal.body_mass());
+    assert_eq!(model.actuator_gainprm(), nominal.actuator_gainprm());
+    assert_eq!(rng.random::<u64>(), untouched.random::<u64>(), "the env's random stream is as before");
+}
+
+#[test]
+fn bad_ranges_are_refused_by_name() {
+    let cases: [(&str, DomainRandomization); 6] = [
+        ("friction_scale", DomainRandomization { friction_scale: [1.2, 0.4], ..Default::default() }),
+        ("armature_scale", DomainRandomization { armature_scale: [f64::NAN, 1.0], ..Default::default() }),
+        ("joint_frictionloss_nm", DomainRandomization { joint_frictionloss_nm: [-0.1, 0.2], ..Default::default() }),
+        ("reset_joint_noise_rad", DomainRandomization { reset_joint_noise_rad: -0.01, ..Default::default() }),
+        ("push_interval_s", DomainRandomization { push_speed_mps: 0.5, push_interval_s: [0.0, 1.0], ..Default::default() }),
+        ("pd_gain_scale", DomainRandomization { pd_gain_scale: [0.0, 1.0], ..Default::default() }),
+    ];
+    for (field, cfg) in cases {
+        let err = cfg.validate("env.randomization").unwrap_err();
+        assert!(err.contains(field), "{field}: {err}");
+        assert!(err.contains("env.randomization"), "{err}");
+    }
+}

@@ -103,6 +103,9 @@ scalar_row! {
     /// where it ended).
     learning_rate_step_mean,
     learning_rate_step_max,
+    /// Adam steps the update ran: epochs x mini-batches, fewer when the KL
+    /// stop (`[ppo] kl_stop_factor`) ended it early.
+    mini_batch_steps,
 }
 
 impl std::ops::Index<usize> for ScalarRow {

@@ -672,6 +672,7 @@ pub fn run_learner(
             learner_cpu_s: cpu_before + process_cpu_seconds(),
             learning_rate_step_mean: upd.learning_rate_mean,
             learning_rate_step_max: upd.learning_rate_max,
+            mini_batch_steps: upd.mini_batch_steps as f64,
         })
         .map_err(io(&dir.scalars()))?;
         bar.set_position(ppo.version());

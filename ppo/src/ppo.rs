@@ -107,6 +107,13 @@ pub struct PpoConfig {
     pub kl_reference: KlReference,
     /// Factor the adaptive schedule divides or multiplies the rate by.
     pub lr_factor: f64,
+    /// End an update early, before the first mini-batch step at which the
+    /// KL from the update's start exceeds this multiple of `desired_kl`
+    /// (CleanRL's `target_kl`, relative here); 0 = every epoch runs. The
+    /// per-mini-batch schedule only reacts past 2x the target, so an update
+    /// of 20 steps ends near 4x it; a stop at 1.5x bounds the step itself.
+    /// Needs `kl_reference = "update_start"`.
+    pub kl_stop_factor: f64,
     /// Lower clamp of the adaptive learning rate.
     pub min_learning_rate: f64,
     /// Upper clamp of the adaptive learning rate.
@@ -152,6 +159,7 @@ impl Default for PpoConfig {
             desired_kl: 0.01,
             kl_reference: KlReference::UpdateStart,
             lr_factor: 1.5,
+            kl_stop_factor: 0.0,
             min_learning_rate: 1e-5,
             max_learning_rate: 1e-2,
             num_epochs: 5,
@@ -189,6 +197,17 @@ impl PpoConfig {
         }
         if self.lr_factor <= 1.0 || self.min_learning_rate > self.max_learning_rate {
             return Err(PpoError::Config("lr_factor must exceed 1 and min_learning_rate <= max_learning_rate".into()));
+        }
+        if !(self.kl_stop_factor >= 0.0 && self.kl_stop_factor.is_finite()) {
+            return Err(PpoError::Config(format!(
+                "kl_stop_factor = {} must be 0 (off) or a positive multiple of desired_kl",
+                self.kl_stop_factor
+            )));
+        }
+        if self.kl_stop_factor > 0.0 && self.kl_reference != KlReference::UpdateStart {
+            return Err(PpoError::Config(
+                "kl_stop_factor needs kl_reference = \"update_start\": it bounds the update's own KL".into(),
+            ));
         }
         if self.num_epochs == 0 || self.num_mini_batches == 0 || self.steps_per_env == 0 || self.value_batch_rows == 0 {
             return Err(PpoError::Config(
@@ -539,6 +558,9 @@ pub struct UpdateStats {
     /// Mini-batch steps skipped because the gradient was not finite.
     pub skipped_steps: usize,
     pub mini_batch_steps: usize,
+    /// The update ended before its last epoch: its KL passed
+    /// `kl_stop_factor * desired_kl`.
+    pub stopped_early: bool,
     /// Samples in the batch.
     pub batch_size: usize,
     /// Wall time of the update.
@@ -670,7 +692,7 @@ impl<M: ActorCritic> Ppo<M> {
             })
         });
 
-        for epoch in 0..config.num_epochs {
+        'epochs: for epoch in 0..config.num_epochs {
             let order = shuffled_indices(batch_size, mix_seed(config.seed, self.version, epoch as u64));
             for (mb, indices) in order.chunks(mini_batch).enumerate() {
                 let index = Tensor::from_slice(indices).to_device(device);
@@ -695,6 +717,11 @@ impl<M: ActorCritic> Ppo<M> {
                     } else {
                         kl_after_epoch.push(behaviour_kl);
                     }
+                }
+                if config.kl_stop_factor > 0.0 && update_start.is_some() && gaussian_kl > config.kl_stop_factor * config.desired_kl
+                {
+                    sums.stopped_early = true;
+                    break 'epochs;
                 }
                 self.learning_rate = adapt_learning_rate(self.learning_rate, gaussian_kl, &config);
 
@@ -788,6 +815,7 @@ impl<M: ActorCritic> Ppo<M> {
             grad_norm: sums.grad_norm / n,
             skipped_steps: sums.skipped_steps,
             mini_batch_steps: sums.steps,
+            stopped_early: sums.stopped_early,
             batch_size,
             seconds,
             samples_per_second: (batch_size * config.num_epochs) as f64 / seconds.max(1e-12),
@@ -928,6 +956,7 @@ struct StatSums {
     grad_norm: f64,
     learning_rate: f64,
     learning_rate_max: f64,
+    stopped_early: bool,
 }
 
 /// SplitMix64: a tiny, fully specified generator, so the shuffle (and with

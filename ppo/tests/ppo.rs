@@ -3,7 +3,7 @@ use lpnav_model::state::HostTensor;
 use lpnav_model::{Act, ActorCritic, BackboneActorCritic, BackboneConfig, MlpActorCritic, MlpActorCriticConfig, NamedState};
 use lpnav_ppo::{
     adapt_learning_rate, bootstrap_timeouts, clipped_surrogate_loss, compute_gae, value_loss, ChunkRecorder,
-    LrSchedule, Ppo, PpoConfig, PpoError, RolloutBatch, StepOutcome,
+    KlReference, LrSchedule, Ppo, PpoConfig, PpoError, RolloutBatch, StepOutcome,
 };
 use lpnav_proto::messages::TrajectoryChunk;
 use lpnav_proto::{F32Array, WireMessage};
@@ -260,6 +260,37 @@ fn ppo_learns_a_bandit() {
     assert!(first < -0.9, "first {first}");
     assert!(last > first + 0.8 && last > -0.3, "mean reward {first:.3} -> {last:.3}: {mean_rewards:?}");
     assert_eq!(ppo.version(), 40);
+}
+
+#[test]
+fn a_kl_stop_ends_the_update_once_its_own_kl_passes_the_bound() {
+    let _serial = serial();
+    let run = |kl_stop_factor: f64, learning_rate: f64| {
+        let config = PpoConfig {
+            steps_per_env: 8,
+            kl_stop_factor,
+            learning_rate,
+            schedule: LrSchedule::Fixed,
+            ..Default::default()
+        };
+        let mut ppo = Ppo::new(tiny_mlp(3), config).unwrap();
+        let (chunk, _) = bandit_chunk(ppo.model(), 0, 64, 8);
+        ppo.train_on_chunks(&[chunk]).unwrap().0
+    };
+    let full = run(0.0, 2e-3);
+    assert_eq!((full.mini_batch_steps, full.stopped_early), (20, false), "off: every epoch runs");
+    assert!(full.kl_update > 1.5 * 0.01, "this rate overshoots a 1.5x bound when nothing stops it: {}", full.kl_update);
+    let stopped = run(1.5, 2e-3);
+    assert!(stopped.stopped_early && stopped.mini_batch_steps < 20, "{} steps", stopped.mini_batch_steps);
+    assert!(stopped.mini_batch_steps >= 1, "the first step (KL 0 from the start) always runs");
+    assert!(stopped.kl_update < full.kl_update, "stopping bounds the update: {} vs {}", stopped.kl_update, full.kl_update);
+    // A small rate never reaches the bound: the stop changes nothing.
+    let (calm, calm_stop) = (run(0.0, 1e-5), run(1.5, 1e-5));
+    assert_eq!((calm_stop.mini_batch_steps, calm_stop.stopped_early), (20, false));
+    assert_eq!(calm.policy_loss, calm_stop.policy_loss, "identical updates");
+    let bad = PpoConfig { kl_stop_factor: 1.5, kl_reference: KlReference::Behaviour, ..Default::default() };
+    assert!(bad.validate().unwrap_err().to_string().contains("kl_stop_factor"));
+    assert!(PpoConfig { kl_stop_factor: f64::NAN, ..Default::default() }.validate().is_err());
 }
 
 fn small_backbone(seed: i64) -> BackboneActorCritic {

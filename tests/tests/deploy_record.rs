@@ -176,3 +176,17 @@ fn walk_bench_scores_each_recorded_deploy_and_agrees_with_the_deploys_own_report
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("json");
     assert_eq!(summary["rows"].as_array().map(|r| r.len()), Some(4));
 }
+
+/// `--model` picks the sim robot's MuJoCo model; on a real robot it means
+/// nothing, and saying so beats silently ignoring it.
+#[test]
+fn deploy_refuses_a_sim_model_for_the_real_robot() {
+    let out = Command::new(DRIVER)
+        .args(["deploy", "--robot", "unitree", "--model", "mesh", "--goal", "1,0", "--duration", "1"])
+        .output()
+        .expect("run lpnav deploy");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "ran: {stderr}");
+    assert!(stderr.contains("--model") && stderr.contains("--robot unitree"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

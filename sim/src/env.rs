@@ -35,6 +35,14 @@ pub enum Driver {
     TrainingCommand,
     /// R1: heading straight at the layout's key goal at the commanded speed.
     GoalSeeking,
+    /// The paper's curriculum stage 2 (A-star-guided visual
+    /// generalisation): the A-star waypoint teacher with its route-shaping
+    /// gate (`[env.teacher]`) steers toward the layout's goal around its
+    /// obstacles, at the episode's speed. The backbone still sees only
+    /// (dpsi, v*), so obstacles enter its rays while the teacher keeps the
+    /// commands reachable. Should the teacher fail on a layout, the episode
+    /// heads straight at the goal (counted by [`G1Env::teacher_failures`]).
+    Teacher,
 }
 
 /// Everything one env needs. Defaults follow the paper and mjlab.
@@ -155,6 +163,9 @@ pub struct G1Env {
     sums: RewardSums,
     termination: Termination,
     command_source: Box<dyn CommandSource + Send>,
+    /// The stage-2 teacher (`Driver::Teacher` only), replanned per episode.
+    teacher: Option<lpnav_teacher::Teacher>,
+    teacher_failures: u64,
     randomizer: Randomizer,
     rng: NavRng,
     layout: LayoutSpec,
@@ -220,6 +231,8 @@ impl G1Env {
             sums,
             termination: Termination::new(cfg.nav.termination.clone())?,
             command_source: cfg.nav.command.build()?,
+            teacher: None,
+            teacher_failures: 0,
             randomizer,
             rng: NavRng::seed_from_u64(seed),
             layout: layouts::generate(&cfg.layouts, cfg.family, seed),
@@ -327,6 +340,17 @@ impl G1Env {
         let [lo, hi] = self.cfg.nav_speed_mps;
         self.nav_speed = if hi > lo { self.rng.random_range(lo..hi) } else { lo };
         self.command_source.reset(&mut self.rng, sp);
+        if self.cfg.driver == Driver::Teacher {
+            let ready = match &mut self.teacher {
+                Some(t) => t.reset(&self.layout).is_ok(),
+                None => lpnav_teacher::Teacher::new(self.cfg.teacher.clone(), &self.layout)
+                    .map(|t| self.teacher = Some(t))
+                    .is_ok(),
+            };
+            if !ready {
+                self.teacher_failures += 1;
+            }
+        }
         let spec = EpisodeSpec {
             start: [sp.x, sp.y],
             goal: self.layout.goal,
@@ -388,11 +412,35 @@ impl G1Env {
         let raw = raw.unwrap_or_else(|| match self.cfg.driver {
             Driver::TrainingCommand => self.command_source.update(self.pose(), 0.0, &mut self.rng),
             Driver::GoalSeeking => Command { dpsi: body_bearing(self.pose(), self.layout.goal), speed: self.nav_speed },
+            Driver::Teacher => self.teacher_command(),
         });
         let (cmd, state) = self.filter.filter(raw, self.sensor.held_obstacles());
         self.raw_cmd = raw;
         self.cmd = cmd;
         self.filter_state = state;
+    }
+
+    /// The stage-2 teacher's heading (straight at the goal if it failed).
+    fn teacher_command(&mut self) -> Command {
+        let pose = self.pose();
+        let straight = Command { dpsi: body_bearing(pose, self.layout.goal), speed: self.nav_speed };
+        let Some(teacher) = &mut self.teacher else { return straight };
+        let vx = Some(self.state.lin_vel_body[0] as f32);
+        let step = lpnav_teacher::TeacherInput::from_stacked(pose, self.sensor.held_obstacles(), self.layout.goal, vx)
+            .and_then(|input| teacher.step(&input));
+        match step {
+            Ok(out) => Command { dpsi: out.heading_command, speed: self.nav_speed },
+            Err(_) => {
+                self.teacher_failures += 1;
+                straight
+            }
+        }
+    }
+
+    /// Teacher resets and steps that failed (`Driver::Teacher`): each one
+    /// fell back to heading straight at the goal.
+    pub fn teacher_failures(&self) -> u64 {
+        self.teacher_failures
     }
 
     /// Caps training-command speeds (the velocity curriculum's level).
@@ -430,7 +478,7 @@ impl G1Env {
         self.time_s = self.steps as f32 * dt;
         let pose = self.pose();
         let goal_distance = distance([pose.x, pose.y], self.layout.goal);
-        let nav_task = self.cfg.driver == Driver::GoalSeeking || self.cfg.nav.termination.end_on_goal;
+        let nav_task = self.cfg.driver != Driver::TrainingCommand || self.cfg.nav.termination.end_on_goal;
         let end = if diverged {
             Some(EpisodeEnd::Fall)
         } else {

@@ -226,3 +226,46 @@ fn fast_ray_path_equals_mj_ray_over_the_obstacle_group() {
         }
     }
 }
+
+/// Stage 2's driver: with a wall across the direct route the A-star
+/// teacher (waypoint-only: the route through intermediate waypoints) heads
+/// for the way around it, where R1 heads straight at the goal behind it;
+/// the env's command is, step for step, what the teacher computes from the
+/// env's pose and obstacle rays.
+#[test]
+fn the_teacher_driver_steers_around_a_wall_that_r1_walks_into() {
+    let mut r1_cfg = stiff();
+    let mut r1 = wall_env(&mut r1_cfg, 2.0);
+    let mut cfg = stiff();
+    cfg.family = LayoutFamily::OpenWall;
+    cfg.layouts = r1_cfg.layouts.clone();
+    cfg.driver = Driver::Teacher;
+    cfg.teacher.mode = lpnav_teacher::TeacherMode::WaypointOnly;
+    let mut env = G1Env::new(base(), &cfg, 0).unwrap();
+    assert_eq!(env.layout(), r1.layout(), "the same wall");
+    // A twin of the env's teacher, fed the same inputs from the reset on.
+    let mut twin = lpnav_teacher::Teacher::new(cfg.teacher.clone(), env.layout()).unwrap();
+    let mut twin_step = |env: &G1Env| {
+        let rays = env.obstacle_rays().to_vec();
+        let input = lpnav_teacher::TeacherInput::from_stacked(env.pose(), &rays, env.layout().goal, None).unwrap();
+        twin.step(&input).unwrap()
+    };
+    let mut out = twin_step(&env);
+    assert_eq!(env.command().0.dpsi, out.heading_command, "at reset");
+    let mut deviations = vec![];
+    for step in 0..25 {
+        env.step(&[0.0; 29]).unwrap();
+        r1.step(&[0.0; 29]).unwrap();
+        out = twin_step(&env);
+        let (raw, _, _) = env.command();
+        assert_eq!(raw.dpsi, out.heading_command, "step {step}: the env's command is the teacher's");
+        assert_eq!(raw.speed, env.nav_speed());
+        deviations.push((raw.dpsi - r1.command().0.dpsi).abs());
+    }
+    assert!(r1.command().0.dpsi.abs() < 0.2, "R1 heads at the goal behind the wall: {:?}", r1.command().0);
+    assert!(out.d_front < 3.0, "the front rays see the wall: {out:?}");
+    assert!(out.waypoint_bearing.abs() > 0.5, "the route goes round the wall's end: {out:?}");
+    let widest = deviations.iter().cloned().fold(0.0f32, f32::max);
+    assert!(widest > 0.5, "the teacher turns away from the 6 m wall 2 m ahead (3 s): {deviations:?} {out:?}");
+    assert_eq!(env.teacher_failures(), 0);
+}

@@ -121,6 +121,7 @@ impl TrainFile {
         anyhow::ensure!(self.run.actors <= 1024, "`[run] actors` = {}: at most 1024 actor processes", self.run.actors);
         self.run.validate()?;
         self.env.randomization.validate("env.randomization").map_err(anyhow::Error::msg)?;
+        self.env.validate_mix().map_err(anyhow::Error::msg)?;
         self.actor.validate()?;
         self.learner.validate()?;
         self.ppo.validate().context("`[ppo]`")?;

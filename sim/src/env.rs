@@ -79,6 +79,22 @@ pub struct EnvConfig {
     /// Per-episode physics, start-pose and push randomisation (all off by
     /// default; see [`crate::randomize`]).
     pub randomization: DomainRandomization,
+    /// Shares of a batch's envs on another family and driver, e.g. a
+    /// quarter on obstacle layouts under the teacher while the rest keep
+    /// the flat circular command: curriculum stages side by side, so a new
+    /// stage does not make the policy forget the last. Empty: every env
+    /// runs `family` and `driver`.
+    pub mix: Vec<EnvShare>,
+}
+
+/// A share of the envs of every batch with their own family and driver.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvShare {
+    /// Fraction of each actor's envs, (0, 1]; rounded to whole envs.
+    pub share: f32,
+    pub family: LayoutFamily,
+    pub driver: Driver,
 }
 
 impl Default for EnvConfig {
@@ -98,6 +114,7 @@ impl Default for EnvConfig {
             nav: NavConfig::default(),
             teacher: lpnav_teacher::TeacherConfig::default(),
             randomization: DomainRandomization::default(),
+            mix: Vec::new(),
         }
     }
 }
@@ -105,6 +122,38 @@ impl Default for EnvConfig {
 impl EnvConfig {
     pub fn policy_dt(&self) -> f32 {
         (self.physics_dt * self.decimation as f64) as f32
+    }
+
+    /// Refuses a mix whose shares are not in (0, 1] or add up past 1.
+    pub fn validate_mix(&self) -> Result<(), String> {
+        let mut total = 0.0f32;
+        for (i, m) in self.mix.iter().enumerate() {
+            if !(m.share > 0.0 && m.share <= 1.0) {
+                return Err(format!("env.mix[{i}].share = {}: must lie in (0, 1]", m.share));
+            }
+            total += m.share;
+        }
+        if total > 1.0 + 1e-6 {
+            return Err(format!("env.mix shares add up to {total}: at most 1"));
+        }
+        Ok(())
+    }
+
+    /// The config env `index` of `n` runs: the mix's shares take the last
+    /// envs of the batch, in the mix's order; the rest keep the main family
+    /// and driver.
+    pub fn for_env(&self, index: usize, n: usize) -> EnvConfig {
+        let mut cfg = self.clone();
+        let mut end = n;
+        for m in &self.mix {
+            let count = ((m.share * n as f32).round() as usize).min(end);
+            if index >= end - count && index < end {
+                cfg.family = m.family;
+                cfg.driver = m.driver;
+            }
+            end -= count;
+        }
+        cfg
     }
 }
 
@@ -123,7 +172,7 @@ pub enum EnvError {
     #[error("copying the model failed (out of memory?)")]
     ModelCopy,
     #[error("config: {0}")]
-    Randomization(String),
+    Setting(String),
     #[error("action for env {env} has {found} values, the G1 takes 29")]
     ActionSize { env: usize, found: usize },
 }
@@ -209,7 +258,7 @@ impl G1Env {
     /// An env on its own copy of `base` (the compiled training model).
     pub fn new(base: &Model, cfg: &EnvConfig, index: usize) -> Result<Self, EnvError> {
         cfg.nav.validate()?;
-        cfg.randomization.validate("env.randomization").map_err(EnvError::Randomization)?;
+        cfg.randomization.validate("env.randomization").map_err(EnvError::Setting)?;
         let mut model = base.try_clone().ok_or(EnvError::ModelCopy)?;
         model.set_timestep(cfg.physics_dt);
         let g1 = G1::configure(&mut model, &cfg.robot)?;
@@ -437,6 +486,11 @@ impl G1Env {
         }
     }
 
+    /// Who commands this env (its share of the mix, or the main driver).
+    pub fn driver(&self) -> Driver {
+        self.cfg.driver
+    }
+
     /// Teacher resets and steps that failed (`Driver::Teacher`): each one
     /// fell back to heading straight at the goal.
     pub fn teacher_failures(&self) -> u64 {
@@ -660,7 +714,8 @@ pub struct VecEnv {
 
 impl VecEnv {
     pub fn new(base: &Model, cfg: &EnvConfig, n: usize) -> Result<Self, EnvError> {
-        let envs = (0..n).map(|i| G1Env::new(base, cfg, i)).collect::<Result<Vec<_>, _>>()?;
+        cfg.validate_mix().map_err(EnvError::Setting)?;
+        let envs = (0..n).map(|i| G1Env::new(base, &cfg.for_env(i, n), i)).collect::<Result<Vec<_>, _>>()?;
         let (obs_dim, critic_dim) = (obs::backbone_actor().dim(), obs::backbone_critic().dim());
         let mut v = VecEnv {
             envs,

@@ -269,3 +269,38 @@ fn the_teacher_driver_steers_around_a_wall_that_r1_walks_into() {
     assert!(widest > 0.5, "the teacher turns away from the 6 m wall 2 m ahead (3 s): {deviations:?} {out:?}");
     assert_eq!(env.teacher_failures(), 0);
 }
+
+/// Curriculum stages side by side: the mix's shares take the last envs of
+/// each batch with their own family and driver, the rest keep the main
+/// ones; a mix past 100% is refused by name.
+#[test]
+fn a_mix_puts_its_share_of_envs_on_obstacle_layouts_under_the_teacher() {
+    use lpnav_sim::env::EnvShare;
+    let mut cfg = stiff();
+    cfg.mix = vec![EnvShare { share: 0.25, family: LayoutFamily::OpenWall, driver: Driver::Teacher }];
+    let v = VecEnv::new(base(), &cfg, 8).unwrap();
+    for (i, env) in v.envs.iter().enumerate() {
+        let (family, driver) = if i >= 6 { (LayoutFamily::OpenWall, Driver::Teacher) } else { (LayoutFamily::Flat, Driver::TrainingCommand) };
+        assert_eq!((env.layout().family, env.driver()), (family, driver), "env {i}");
+        assert_eq!(env.layout().obstacles.is_empty(), family == LayoutFamily::Flat, "env {i}");
+    }
+    let two = EnvConfig {
+        mix: vec![
+            EnvShare { share: 0.25, family: LayoutFamily::OpenWall, driver: Driver::Teacher },
+            EnvShare { share: 0.25, family: LayoutFamily::Indoor, driver: Driver::Teacher },
+        ],
+        ..EnvConfig::default()
+    };
+    let families: Vec<LayoutFamily> = (0..64).map(|i| two.for_env(i, 64).family).collect();
+    assert_eq!(families.iter().filter(|f| **f == LayoutFamily::OpenWall).count(), 16);
+    assert_eq!(families.iter().filter(|f| **f == LayoutFamily::Indoor).count(), 16);
+    assert!(families[..32].iter().all(|f| *f == LayoutFamily::Flat));
+    let over = EnvConfig {
+        mix: vec![EnvShare { share: 0.75, family: LayoutFamily::OpenWall, driver: Driver::Teacher }; 2],
+        ..EnvConfig::default()
+    };
+    assert!(over.validate_mix().unwrap_err().contains("env.mix"));
+    let zero = EnvConfig { mix: vec![EnvShare { share: 0.0, family: LayoutFamily::Indoor, driver: Driver::Teacher }], ..EnvConfig::default() };
+    assert!(zero.validate_mix().unwrap_err().contains("env.mix[0].share"));
+    assert!(VecEnv::new(base(), &over, 4).is_err());
+}

@@ -122,6 +122,12 @@ pub enum RewardTerm {
     /// to `swing_height_target_m` (unitree_rl_gym's `feet_swing_height`).
     /// Learning aid, weight 0 by default.
     FeetSwingHeight,
+    /// Squared body-frame lateral velocity vy^2: crab-walking. The
+    /// goal-velocity term pays `vx cos dpsi + vy sin dpsi`, so sideways
+    /// steps earn it as well as turning does; a negative weight makes the
+    /// policy turn and walk forward instead. Learning aid, weight 0 by
+    /// default.
+    LateralVelocityL2,
 }
 
 impl RewardTerm {
@@ -144,6 +150,7 @@ impl RewardTerm {
             Self::Posture => "posture",
             Self::FeetGaitContact => "feet_gait_contact",
             Self::FeetSwingHeight => "feet_swing_height",
+            Self::LateralVelocityL2 => "lateral_velocity_l2",
         }
     }
 
@@ -224,6 +231,7 @@ impl RewardTerm {
                 .filter(|&side| !s.foot_contact[side])
                 .map(|side| (s.foot_height_m[side] - p.swing_height_target_m).powi(2))
                 .sum(),
+            Self::LateralVelocityL2 => s.base_lin_vel_b[1].powi(2),
         }
     }
 }
@@ -384,6 +392,7 @@ impl Default for RewardConfig {
             (Posture, 0.0),
             (FeetGaitContact, 0.0),
             (FeetSwingHeight, 0.0),
+            (LateralVelocityL2, 0.0),
         ]
         .map(|(term, weight)| WeightedTerm { term, weight })
         .to_vec();
@@ -654,7 +663,7 @@ mod tests {
     fn manager_weights_scales_by_dt_and_names_terms() {
         let m = RewardManager::new(RewardConfig::default()).unwrap();
         assert_eq!(m.term_names()[0], "track_ang_vel_cmd");
-        assert_eq!(m.term_names().len(), 15);
+        assert_eq!(m.term_names().len(), 16);
         let mut s = state();
         s.terminated = true;
         let out = m.compute(&s).unwrap();
@@ -683,7 +692,7 @@ mod tests {
         let mut cfg = RewardConfig::default();
         cfg.terms.push(WeightedTerm { term: RewardTerm::FootSlip, weight: 1.0 });
         let e = RewardManager::new(cfg).unwrap_err().to_string();
-        assert!(e.contains("reward.terms[15]") && e.contains("foot_slip"), "{e}");
+        assert!(e.contains("reward.terms[16]") && e.contains("foot_slip"), "{e}");
         let m = RewardManager::new(RewardConfig::default()).unwrap();
         let mut s = state();
         s.joint_limits = &LIMITS[..1];
@@ -738,6 +747,15 @@ mod tests {
         assert!(close(raw(RewardTerm::FeetSwingHeight, &s), 0.05f32.powi(2)));
         s.foot_contact = [true, true];
         assert!(close(raw(RewardTerm::FeetSwingHeight, &s), 0.0));
+    }
+
+    #[test]
+    fn lateral_velocity_counts_only_the_sideways_part() {
+        let mut s = state();
+        s.base_lin_vel_b = [0.8, 0.0, 0.1];
+        assert!(close(raw(RewardTerm::LateralVelocityL2, &s), 0.0), "walking forward costs nothing");
+        s.base_lin_vel_b = [0.0, -0.3, 0.0];
+        assert!(close(raw(RewardTerm::LateralVelocityL2, &s), 0.09), "crab-walking at 0.3 m/s");
     }
 
     #[test]

@@ -301,7 +301,18 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
         None => println!("  checkpoint      none written by this run"),
     }
     println!("  scalars         {}\n  curves          {}", dir.scalars().display(), dir.curves().display());
+    close_bus(bus, "learner");
     Ok(())
+}
+
+/// Closes the session within the bus's bound. Dropping it instead blocks in
+/// Zenoh's own close for up to 10 s while peers are connected: a learner
+/// that had finished then held `lpnav train` for 10 s, and an actor was
+/// killed by the supervisor's stop timeout.
+fn close_bus(bus: Bus, who: &str) {
+    if let Err(e) = bus.close() {
+        eprintln!("{who}: {e}");
+    }
 }
 
 pub fn actor(args: ActorArgs) -> Result<()> {
@@ -324,6 +335,7 @@ pub fn actor(args: ActorArgs) -> Result<()> {
         s.curriculum_updates,
         s.rejected_curriculum
     );
+    close_bus(bus, &format!("actor {}", args.actor_id));
     Ok(())
 }
 

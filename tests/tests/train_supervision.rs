@@ -119,6 +119,9 @@ fn both_actors_killed_with_sigkill_are_restarted_and_training_resumes_then_ctrl_
         );
     }
     assert!(stdout.contains("actor restarts 2 (actor-0 1, actor-1 1)"), "{stdout}");
+    // Each process closes its Zenoh session within the bus's bound: none
+    // is left for the supervisor's stop timeout to kill.
+    assert!(!stderr.contains("did not stop within"), "a process had to be killed at the stop: {stderr}");
     let its = iterations(&run);
     assert!(its.windows(2).all(|w| w[1] == w[0] + 1.0), "no repeats: {its:?}");
     let last = *its.last().expect("rows");

@@ -6,7 +6,7 @@
 //! the lowest the base went and the mean planar speed toward the goal.
 //!
 //! ```text
-//! lpnav bench walk --weights results/g1_backbone/deploy/ckpt-002670.safetensors --out runs/walk
+//! lpnav bench walk --weights results/g1_backbone/deploy/ckpt-*.safetensors --out runs/walk
 //! ```
 //!
 //! prints one row per model and seed, a pass count per model, and writes

@@ -129,14 +129,27 @@ fn spawn_pair(exe: &Path, opts: &WalkOptions, model: SimModel, seed: u64) -> Res
     if !opts.realtime {
         deploy.arg("--no-realtime");
     }
-    let deploy = deploy.spawn().context("starting lpnav deploy")?;
+    let deploy = match deploy.spawn() {
+        Ok(child) => child,
+        Err(e) => {
+            stop_child(recorder);
+            return Err(e).context("starting lpnav deploy");
+        }
+    };
     Ok(Pair { model, seed, mcap, recorder, deploy, log })
+}
+
+/// Ends a child this bench started and reaps it (no orphan outlives a
+/// failed run).
+fn stop_child(mut child: Child) {
+    let _ = child.kill();
+    let _ = child.wait();
 }
 
 /// Waits for the deploy, lets the last samples arrive, then stops the
 /// recorder the way a user would (Ctrl-C), so it writes its summary.
 fn finish_pair(mut pair: Pair) -> Result<WalkRow> {
-    let status = pair.deploy.wait().context("waiting for lpnav deploy")?;
+    let status = pair.deploy.wait();
     std::thread::sleep(Duration::from_millis(1500));
     // SAFETY: kill(2) on our own child's pid; no memory is involved.
     unsafe { libc::kill(pair.recorder.id() as libc::pid_t, libc::SIGINT) };
@@ -151,6 +164,7 @@ fn finish_pair(mut pair: Pair) -> Result<WalkRow> {
         }
         std::thread::sleep(Duration::from_millis(100));
     };
+    let status = status.context("waiting for lpnav deploy")?;
     let log = std::fs::read_to_string(&pair.log).unwrap_or_default();
     if !status.success() {
         bail!("lpnav deploy ({} model, seed {}) failed ({status}); its output, {}:\n{log}", model_name(pair.model), pair.seed, pair.log.display());
@@ -225,10 +239,26 @@ pub fn run_walk(opts: &WalkOptions) -> Result<WalkSummary> {
     );
     let mut rows = Vec::new();
     for batch in todo.chunks(opts.jobs) {
-        let pairs = batch.iter().map(|&(m, s)| spawn_pair(&exe, opts, m, s)).collect::<Result<Vec<_>>>()?;
-        for pair in pairs {
-            bar.set_message(format!("{} seed {}", model_name(pair.model), pair.seed));
-            let mut row = finish_pair(pair)?;
+        let mut pairs = Vec::with_capacity(batch.len());
+        for &(m, s) in batch {
+            match spawn_pair(&exe, opts, m, s) {
+                Ok(pair) => pairs.push(pair),
+                Err(e) => {
+                    for pair in pairs {
+                        stop_child(pair.deploy);
+                        stop_child(pair.recorder);
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        // Every pair is waited for before an error is returned, so none is
+        // left running.
+        let finished: Vec<(SimModel, u64, Result<WalkRow>)> =
+            pairs.into_iter().map(|p| (p.model, p.seed, finish_pair(p))).collect();
+        for (model, seed, result) in finished {
+            bar.set_message(format!("{} seed {seed}", model_name(model)));
+            let mut row = result?;
             row.walks = row.coverage >= opts.min_coverage
                 && row.min_base_height_m >= opts.min_height_m
                 && row.speed_toward_goal_mps >= opts.min_speed_mps;

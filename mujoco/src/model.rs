@@ -282,6 +282,8 @@ impl Model {
         jnt_dofadr, jnt_dofadr, njnt, 1, i32);
     model_array!(/// Joint type per joint (mjtJoint).
         jnt_type, jnt_type, njnt, 1, i32);
+    model_array!(/// Joint axis in the joint's body frame, 3 per joint.
+        jnt_axis, jnt_axis, njnt, 3, f64);
     model_array!(/// Joint limits, 2 per joint.
         jnt_range, jnt_range_mut, jnt_range, njnt, 2, f64);
     model_array!(/// Actuator force limits declared on each joint, 2 per joint.

@@ -32,4 +32,5 @@ pub mod render;
 pub mod robot;
 pub mod scene;
 pub mod state;
+pub mod symmetry;
 pub mod tof;

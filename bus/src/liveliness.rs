@@ -113,25 +113,43 @@ impl AliveWatcher {
     }
 }
 
+/// Adds one liveliness reply to `keys`. A query that runs past its timeout
+/// ends with Zenoh's "Timeout" error reply: the tokens answered so far are
+/// the snapshot (a busy peer's late answer is not an error of the
+/// network). Any other error reply is one.
+fn take_reply(reply: zenoh::query::Reply, key_expr: &str, keys: &mut Vec<String>) -> Result<(), BusError> {
+    match reply.result() {
+        Ok(sample) => keys.push(sample.key_expr().as_str().to_string()),
+        Err(err) => {
+            let reason = err.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default();
+            if !ends_the_snapshot(&reason) {
+                return Err(BusError::Query { key: key_expr.into(), reason: format!("liveliness reply error: {reason}") });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Zenoh's reply when a query's timeout passes before every route answered.
+fn ends_the_snapshot(error_reply: &str) -> bool {
+    error_reply == "Timeout"
+}
+
+fn sorted(mut keys: Vec<String>) -> Vec<String> {
+    keys.sort();
+    keys.dedup();
+    keys
+}
+
 fn collect_alive(
     replies: FifoChannelHandler<zenoh::query::Reply>,
     key_expr: &str,
 ) -> Result<Vec<String>, BusError> {
     let mut keys = Vec::new();
     while let Ok(reply) = replies.recv() {
-        match reply.result() {
-            Ok(sample) => keys.push(sample.key_expr().as_str().to_string()),
-            Err(err) => {
-                return Err(BusError::Query {
-                    key: key_expr.into(),
-                    reason: format!("liveliness reply error: {}", err.payload().try_to_string().unwrap_or_default()),
-                })
-            }
-        }
+        take_reply(reply, key_expr, &mut keys)?;
     }
-    keys.sort();
-    keys.dedup();
-    Ok(keys)
+    Ok(sorted(keys))
 }
 
 pub(crate) fn alive_now(session: &zenoh::Session, key_expr: &str, timeout: Duration) -> Result<Vec<String>, BusError> {
@@ -157,11 +175,22 @@ pub(crate) async fn alive_now_async(
         .map_err(|e| BusError::Query { key: key_expr.into(), reason: e.to_string() })?;
     let mut keys = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            keys.push(sample.key_expr().as_str().to_string());
-        }
+        take_reply(reply, key_expr, &mut keys)?;
     }
-    keys.sort();
-    keys.dedup();
-    Ok(keys)
+    Ok(sorted(keys))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ends_the_snapshot;
+
+    /// The learner's per-iteration liveliness query exited on Zenoh's
+    /// "Timeout" reply under load (CI, beside a training run); only that
+    /// reply ends a snapshot, any other is still an error.
+    #[test]
+    fn only_the_timeout_reply_ends_a_snapshot() {
+        assert!(ends_the_snapshot("Timeout"));
+        assert!(!ends_the_snapshot("access denied"));
+        assert!(!ends_the_snapshot(""));
+    }
 }

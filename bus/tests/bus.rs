@@ -464,3 +464,4 @@ fn a_byte_bounded_subscription_bounds_queued_bytes() {
     a.close().unwrap();
     b.close().unwrap();
 }
+

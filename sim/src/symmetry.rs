@@ -12,6 +12,18 @@
 use crate::robot::G1;
 use lpnav_mujoco::Model;
 
+/// The mirror twin of a joint or body name: `left_*` <-> `right_*`; a name
+/// on the midline (waist, torso, pelvis) is its own twin.
+pub fn twin_name(name: &str) -> String {
+    if let Some(rest) = name.strip_prefix("left_") {
+        format!("right_{rest}")
+    } else if let Some(rest) = name.strip_prefix("right_") {
+        format!("left_{rest}")
+    } else {
+        name.to_string()
+    }
+}
+
 /// `mirrored[i] = sign[i] * q[source[i]]` for actuator-ordered joint values
 /// (positions relative to a mirror-symmetric nominal pose, velocities,
 /// actions).
@@ -25,15 +37,6 @@ impl JointMirror {
     /// Reads the table off `model`'s joints; an error names a joint whose
     /// twin is missing or whose axis does not mirror onto the twin's.
     pub fn from_model(model: &Model, g1: &G1) -> Result<Self, String> {
-        let twin_name = |name: &str| {
-            if let Some(rest) = name.strip_prefix("left_") {
-                format!("right_{rest}")
-            } else if let Some(rest) = name.strip_prefix("right_") {
-                format!("left_{rest}")
-            } else {
-                name.to_string()
-            }
-        };
         let axis_of = |i: usize| -> [f64; 3] {
             let j = model.actuator_trnid()[2 * i] as usize;
             let a = &model.jnt_axis()[3 * j..3 * j + 3];

@@ -5,18 +5,8 @@
 use lpnav_mujoco::{Data, ObjType};
 use lpnav_sim::robot::{RobotConfig, G1};
 use lpnav_sim::scene;
-use lpnav_sim::symmetry::JointMirror;
+use lpnav_sim::symmetry::{twin_name as twin, JointMirror};
 use rand::{Rng, SeedableRng};
-
-fn twin(name: &str) -> String {
-    if let Some(r) = name.strip_prefix("left_") {
-        format!("right_{r}")
-    } else if let Some(r) = name.strip_prefix("right_") {
-        format!("left_{r}")
-    } else {
-        name.to_string()
-    }
-}
 
 #[test]
 fn the_mirror_table_maps_a_pose_onto_the_reflection_of_its_twin() {

@@ -515,6 +515,16 @@ fn a_running_deploy_counts_crafted_goals_and_still_follows_a_good_one() {
         std::thread::sleep(Duration::from_millis(20));
     }
     assert_eq!(walked, Some(max_speed), "the good goal is followed, at the clamped speed");
+    // The u64::MAX goal alone may have started the walk before the jump
+    // back arrived: keep the good stream going until the subscriber has
+    // seen it (a race in the test, seen once in CI).
+    let started = Instant::now();
+    while rt.goal_stream().map_or(0, |s| s.restarts) == 0 && started.elapsed() < Duration::from_secs(3) {
+        raw.send(good(100 + started.elapsed().as_millis() as u64, &goal([5.0, 0.0], 30.0, now_ns()))).unwrap();
+        rt.step().expect("step");
+        rt.advance(0.02).expect("physics");
+        std::thread::sleep(Duration::from_millis(20));
+    }
 
     let stream = rt.goal_stream().expect("bus goals");
     let errors = &stream.decode_errors;

@@ -87,14 +87,7 @@ impl SimRobot {
         let sp = layout.spawn;
         g1.reset_pose(&model, &mut data, sp.x as f64, sp.y as f64, sp.yaw as f64);
         let mut rng = seeded_rng(cfg.seed);
-        if cfg.start_joint_noise_rad > 0.0 {
-            use rand::Rng;
-            let noise = cfg.start_joint_noise_rad;
-            let qpos = data.qpos_mut();
-            for &adr in &g1.qpos_adr {
-                qpos[adr] += rng.random_range(-noise..=noise);
-            }
-        }
+        lpnav_sim::randomize::perturb_joints(&mut data, &g1, cfg.start_joint_noise_rad, &mut rng);
         pool.apply(&mut model, &mut data, layout).map_err(|e| setup(e.to_string()))?;
         data.forward(&model);
         let mut state = RobotState::default();

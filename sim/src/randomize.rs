@@ -134,6 +134,20 @@ pub struct Randomizer {
     next_push_s: f64,
 }
 
+/// Moves each actuated joint of the pose in `data` by up to `noise` rad
+/// (uniform); draws nothing and returns false when `noise` is 0. Shared by
+/// the training env's start and the deploy sim robot's.
+pub fn perturb_joints(data: &mut Data, g1: &G1, noise: f64, rng: &mut NavRng) -> bool {
+    if noise <= 0.0 {
+        return false;
+    }
+    let qpos = data.qpos_mut();
+    for &adr in &g1.qpos_adr {
+        qpos[adr] += rng.random_range(-noise..=noise);
+    }
+    true
+}
+
 /// Uniform in `[lo, hi]`, and no draw when the range is a point.
 fn draw(rng: &mut NavRng, [lo, hi]: [f64; 2]) -> f64 {
     if hi > lo {
@@ -190,12 +204,7 @@ impl Randomizer {
     /// Perturbs the start pose (after the reset pose) and schedules the
     /// first push.
     pub fn randomize_start(&mut self, model: &Model, data: &mut Data, g1: &G1, rng: &mut NavRng) {
-        let noise = self.cfg.reset_joint_noise_rad;
-        if noise > 0.0 {
-            let qpos = data.qpos_mut();
-            for &adr in &g1.qpos_adr {
-                qpos[adr] += rng.random_range(-noise..=noise);
-            }
+        if perturb_joints(data, g1, self.cfg.reset_joint_noise_rad, rng) {
             data.forward(model);
         }
         self.next_push_s =

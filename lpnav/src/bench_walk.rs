@@ -148,7 +148,7 @@ fn stop_child(mut child: Child) {
 
 /// Waits for the deploy, lets the last samples arrive, then stops the
 /// recorder the way a user would (Ctrl-C), so it writes its summary.
-fn finish_pair(mut pair: Pair) -> Result<WalkRow> {
+fn finish_pair(mut pair: Pair) -> Result<(WalkRow, BasePath)> {
     let status = pair.deploy.wait();
     std::thread::sleep(Duration::from_millis(1500));
     // SAFETY: kill(2) on our own child's pid; no memory is involved.
@@ -195,8 +195,12 @@ pub fn read_path(mcap: &Path) -> Result<Vec<Telemetry>> {
     Ok(samples)
 }
 
-/// Scores one recorded run; `options` thresholds are applied by the caller.
-fn score(mcap: &Path, model: &str, seed: u64, final_mode: &str) -> Result<WalkRow> {
+/// A run's base track for the pictures: (time s, x, y, z) per sample.
+type BasePath = Vec<[f64; 4]>;
+
+/// Scores one recorded run (the caller applies the thresholds) and keeps
+/// its base track, so each recording is decoded once.
+fn score(mcap: &Path, model: &str, seed: u64, final_mode: &str) -> Result<(WalkRow, BasePath)> {
     let samples = read_path(mcap)?;
     let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
         bail!("{} holds no telemetry: the recorder heard nothing from the deploy", mcap.display());
@@ -207,7 +211,8 @@ fn score(mcap: &Path, model: &str, seed: u64, final_mode: &str) -> Result<WalkRo
     let goal = nalgebra::Vector2::new(first.goal_world[0], first.goal_world[1]);
     let toward = (goal - start).try_normalize(1e-6).unwrap_or_else(nalgebra::Vector2::zeros);
     let elapsed = (last.time_s - first.time_s).max(1e-6) as f32;
-    Ok(WalkRow {
+    let track = samples.iter().map(|t| [t.time_s, t.base_pos[0] as f64, t.base_pos[1] as f64, t.base_pos[2] as f64]).collect();
+    let row = WalkRow {
         model: model.into(),
         seed,
         samples: samples.len(),
@@ -218,7 +223,8 @@ fn score(mcap: &Path, model: &str, seed: u64, final_mode: &str) -> Result<WalkRo
         final_distance_to_goal_m: (goal - end).norm(),
         final_mode: final_mode.into(),
         walks: false,
-    })
+    };
+    Ok((row, track))
 }
 
 /// Runs every model and seed, `opts.jobs` pairs at a time.
@@ -237,7 +243,7 @@ pub fn run_walk(opts: &WalkOptions) -> Result<WalkSummary> {
         indicatif::ProgressStyle::with_template("{spinner} walk runs {pos}/{len} [{elapsed_precise}] {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut rows = Vec::new();
+    let (mut rows, mut tracks) = (Vec::new(), Vec::new());
     for batch in todo.chunks(opts.jobs) {
         let mut pairs = Vec::with_capacity(batch.len());
         for &(m, s) in batch {
@@ -254,15 +260,16 @@ pub fn run_walk(opts: &WalkOptions) -> Result<WalkSummary> {
         }
         // Every pair is waited for before an error is returned, so none is
         // left running.
-        let finished: Vec<(SimModel, u64, Result<WalkRow>)> =
+        let finished: Vec<(SimModel, u64, Result<(WalkRow, BasePath)>)> =
             pairs.into_iter().map(|p| (p.model, p.seed, finish_pair(p))).collect();
         for (model, seed, result) in finished {
             bar.set_message(format!("{} seed {seed}", model_name(model)));
-            let mut row = result?;
+            let (mut row, track) = result?;
             row.walks = row.coverage >= opts.min_coverage
                 && row.min_base_height_m >= opts.min_height_m
                 && row.speed_toward_goal_mps >= opts.min_speed_mps;
             rows.push(row);
+            tracks.push(track);
             bar.inc(1);
         }
     }
@@ -276,11 +283,12 @@ pub fn run_walk(opts: &WalkOptions) -> Result<WalkSummary> {
         })
         .collect();
     let summary = WalkSummary { options: opts.clone(), rows, passed };
-    write_outputs(&summary)?;
+    write_outputs(&summary, &tracks)?;
     Ok(summary)
 }
 
-fn write_outputs(summary: &WalkSummary) -> Result<()> {
+/// walk.csv, summary.json and the two pictures; `tracks[i]` is row i's.
+fn write_outputs(summary: &WalkSummary, tracks: &[BasePath]) -> Result<()> {
     let out = &summary.options.out;
     let csv_path = out.join("walk.csv");
     let mut w = csv::Writer::from_path(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?;
@@ -300,16 +308,12 @@ fn write_outputs(summary: &WalkSummary) -> Result<()> {
         .x_label("time (s)")
         .y_label("base height (m)")
         .legend(LegendPlacement::Auto);
-    for row in &summary.rows {
-        let samples = read_path(&out.join(format!("{}-seed{}.mcap", row.model, row.seed)))?;
+    for (row, track) in summary.rows.iter().zip(tracks) {
         let color = if row.model == "mesh" { Rgba::ORANGE } else { Rgba::BLUE };
-        let first = samples.first().map(|t| t.base_pos).unwrap_or_default();
+        let first = track.first().copied().unwrap_or_default();
         let label = if row.seed == 0 { format!("{} model", row.model) } else { String::new() };
-        paths.push(
-            Series::new(label.clone(), samples.iter().map(|t| [(t.base_pos[0] - first[0]) as f64, (t.base_pos[1] - first[1]) as f64]))
-                .color(color),
-        );
-        heights.push(Series::new(label, samples.iter().map(|t| [t.time_s, t.base_pos[2] as f64])).color(color));
+        paths.push(Series::new(label.clone(), track.iter().map(|p| [p[1] - first[1], p[2] - first[2]])).color(color));
+        heights.push(Series::new(label, track.iter().map(|p| [p[0], p[3]])).color(color));
     }
     paths.push(
         Series::new("goal", [[summary.options.goal[0] as f64, summary.options.goal[1] as f64]])

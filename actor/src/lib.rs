@@ -243,7 +243,7 @@ pub fn run_actor(
     let base = scene::load_training_model(env_cfg.obstacle_pool, &scene::default_cache_dir())?;
     let mut envs = VecEnv::new(&base, env_cfg, cfg.num_envs)?;
     let (n, od, cd) = (envs.len(), envs.obs_dim, envs.critic_dim);
-    let _alive = bus.declare_alive(&keys.alive(lpnav_proto::keys::AliveRole::PpoActor, actor_id))?;
+    let _alive = bus.declare_alive(lpnav_proto::keys::AliveRole::PpoActor, actor_id)?;
     let hello = bus.publisher::<ActorHello>(&keys.hello(actor_id))?;
     hello.send(&ActorHello {
         actor_id: actor_id.into(),

@@ -231,9 +231,11 @@ impl Bus {
         RawSubscriber::declare(&self.session, key_expr, Some(capacity))
     }
 
-    /// Declares a liveliness token on `key` (e.g. `keys().alive(role, id)`).
-    pub fn declare_alive(&self, key: &str) -> Result<AliveToken, BusError> {
-        AliveToken::declare(&self.session, key)
+    /// Declares this process's liveliness token as `id` in `role`, on
+    /// `keys().alive(role, id, <this session's Zenoh id>)`: each start of a
+    /// process holds a token of its own (see [`Keys::alive`]).
+    pub fn declare_alive(&self, role: lpnav_proto::keys::AliveRole, id: &str) -> Result<AliveToken, BusError> {
+        AliveToken::declare(&self.session, &self.keys().alive(role, id, &self.zenoh_id()))
     }
 
     /// Watches tokens on `key_expr` (e.g. `keys().alive_all(role)`).

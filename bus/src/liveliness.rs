@@ -1,4 +1,4 @@
-//! Liveliness: a process holds a token on `lpnav/<run>/alive/<role>/<id>` while
+//! Liveliness: a process holds a token on `lpnav/<run>/alive/<role>/<id>/<session>` while
 //! it lives; others watch joins and leaves or ask who is alive now. Zenoh
 //! withdraws the token when the session closes or its peer link is lost (the
 //! lease, 10 s by default, bounds how long a crashed process looks alive).

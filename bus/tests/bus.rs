@@ -239,35 +239,70 @@ fn malformed_messages_are_counted_and_skipped() {
 fn liveliness_sees_join_and_leave_on_session_close() {
     let (a, b) = pair("live");
     let watcher = a.watch_alive(&a.keys().alive_all(AliveRole::PpoActor)).unwrap();
-    let token = b.declare_alive(&b.keys().alive(AliveRole::PpoActor, "actor-1")).unwrap();
-    assert_eq!(token.key(), "lpnav/live/alive/ppo-actor/actor-1");
+    let token = b.declare_alive(AliveRole::PpoActor, "actor-1").unwrap();
+    let actor_1 = format!("lpnav/live/alive/ppo-actor/actor-1/{}", b.zenoh_id());
+    assert_eq!(token.key(), actor_1);
     let joined = watcher.recv_timeout(Duration::from_secs(10)).unwrap().expect("join event");
-    assert_eq!(joined, AliveEvent::Joined("lpnav/live/alive/ppo-actor/actor-1".into()));
-    assert_eq!(a.alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(2)).unwrap(), vec!["lpnav/live/alive/ppo-actor/actor-1"]);
+    assert_eq!(joined, AliveEvent::Joined(actor_1.clone()));
+    assert_eq!(a.alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(2)).unwrap(), vec![actor_1.clone()]);
 
     // A second token withdrawn explicitly, then the session closing.
-    let other = b.declare_alive(&b.keys().alive(AliveRole::PpoActor, "actor-2")).unwrap();
-    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Joined("lpnav/live/alive/ppo-actor/actor-2".into())));
+    let other = b.declare_alive(AliveRole::PpoActor, "actor-2").unwrap();
+    let actor_2 = other.key().to_string();
+    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Joined(actor_2.clone())));
     other.withdraw().unwrap();
-    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Left("lpnav/live/alive/ppo-actor/actor-2".into())));
+    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Left(actor_2)));
 
     // A demo collector's token names its role: not one of the PPO actors.
-    let collector = b.declare_alive(&b.keys().alive(AliveRole::DemoCollector, "collector-0")).unwrap();
-    assert_eq!(collector.key(), "lpnav/live/alive/demo-collector/collector-0");
+    let collector = b.declare_alive(AliveRole::DemoCollector, "collector-0").unwrap();
+    assert_eq!(collector.key(), format!("lpnav/live/alive/demo-collector/collector-0/{}", b.zenoh_id()));
     let collectors = a.keys().alive_all(AliveRole::DemoCollector);
     let deadline = Instant::now() + Duration::from_secs(10);
     while a.alive_now(&collectors, Duration::from_millis(500)).unwrap().is_empty() {
         assert!(Instant::now() < deadline, "the collector's token never appeared");
     }
-    assert_eq!(a.alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(2)).unwrap(), vec!["lpnav/live/alive/ppo-actor/actor-1"]);
+    assert_eq!(a.alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(2)).unwrap(), vec![actor_1.clone()]);
     assert_eq!(watcher.try_recv().unwrap(), None, "the PPO-actor watcher saw no collector");
     drop(collector);
 
     b.close().unwrap();
     let left = watcher.recv_timeout(Duration::from_secs(15)).unwrap().expect("leave event");
-    assert_eq!(left, AliveEvent::Left("lpnav/live/alive/ppo-actor/actor-1".into()));
+    assert_eq!(left, AliveEvent::Left(actor_1));
     assert!(a.alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(1)).unwrap().is_empty());
     drop(token);
+    a.close().unwrap();
+}
+
+#[test]
+fn a_restarted_process_is_seen_even_when_it_joins_before_its_predecessor_leaves() {
+    // An actor restarted under the same id can declare its token before the
+    // dead one's is withdrawn. Zenoh merges tokens of one key, so with the
+    // id alone the watcher would see nothing at all; with the session in
+    // the key it sees the new join, then the old leave.
+    let endpoint = free_loopback_endpoint().unwrap();
+    let a = Bus::open(&BusConfig::loopback("twin", &[endpoint.as_str()], &[])).unwrap();
+    let first = Bus::open(&BusConfig::loopback("twin", &[], &[endpoint.as_str()])).unwrap();
+    let watcher = a.watch_alive(&a.keys().alive_all(AliveRole::PpoActor)).unwrap();
+    let old = first.declare_alive(AliveRole::PpoActor, "actor-0").unwrap();
+    let old_key = old.key().to_string();
+    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Joined(old_key.clone())));
+    let second = Bus::open(&BusConfig::loopback("twin", &[], &[endpoint.as_str()])).unwrap();
+    let new = second.declare_alive(AliveRole::PpoActor, "actor-0").unwrap();
+    assert_ne!(new.key(), old_key, "each session holds its own token");
+    assert_eq!(watcher.recv_timeout(Duration::from_secs(10)).unwrap(), Some(AliveEvent::Joined(new.key().to_string())));
+    first.close().unwrap();
+    assert_eq!(watcher.recv_timeout(Duration::from_secs(15)).unwrap(), Some(AliveEvent::Left(old_key)));
+    let holders: Vec<_> = a
+        .alive_now(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_secs(2))
+        .unwrap()
+        .iter()
+        .filter_map(|k| lpnav_proto::keys::AliveHolder::from_key(k))
+        .collect();
+    assert_eq!(holders.len(), 1);
+    assert_eq!((holders[0].id.as_str(), holders[0].session.as_str()), ("actor-0", second.zenoh_id().as_str()));
+    drop(old);
+    drop(new);
+    second.close().unwrap();
     a.close().unwrap();
 }
 
@@ -316,11 +351,11 @@ fn async_api_round_trip() {
             }
         };
         assert_eq!(got.message, goal);
-        let token = b.declare_alive(&b.keys().alive(AliveRole::PpoActor, "x")).unwrap();
+        let token = b.declare_alive(AliveRole::PpoActor, "x").unwrap();
         let deadline = Instant::now() + Duration::from_secs(10);
         loop {
             let live = a.alive_now_async(&a.keys().alive_all(AliveRole::PpoActor), Duration::from_millis(500)).await.unwrap();
-            if live == vec!["lpnav/as/alive/ppo-actor/x".to_string()] {
+            if live == vec![format!("lpnav/as/alive/ppo-actor/x/{}", b.zenoh_id())] {
                 break;
             }
             assert!(Instant::now() < deadline, "token not seen");

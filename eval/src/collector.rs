@@ -134,7 +134,7 @@ pub fn run_collect(args: &CollectArgs) -> anyhow::Result<CollectSummary> {
         .collect::<anyhow::Result<Vec<_>>>()?;
     // A collector's token names its role, so a PPO learner on the same
     // run does not wait for chunks it will never send.
-    let _alive = bus.declare_alive(&keys.alive(lpnav_proto::keys::AliveRole::DemoCollector, &actor_id))?;
+    let _alive = bus.declare_alive(lpnav_proto::keys::AliveRole::DemoCollector, &actor_id)?;
     // DAgger: follow the first variant's planner broadcast.
     let student_variant = args.variants[0];
     let weights = if args.dagger > 0.0 { Some(bus.subscribe::<WeightsUpdate>(&keys.weights(policy_name(student_variant)))?) } else { None };

@@ -1,5 +1,6 @@
 use crate::curves::{ScalarLog, ScalarRow};
 use crate::rundir::RunDir;
+use crate::live::LiveActors;
 use indicatif::{ProgressBar, ProgressStyle};
 use lpnav_bus::{AliveEvent, Bus, BusError};
 use lpnav_proto::keys::AliveRole;
@@ -472,11 +473,10 @@ pub fn run_learner(
     let chunks = bus.subscribe_bytes_bounded::<TrajectoryChunk>(&keys.traj_all(), cfg.traj_queue_mib << 20)?;
     let stats = bus.subscribe::<EpisodeStats>(&keys.stats_all())?;
     let alive = bus.watch_alive(&keys.alive_all(AliveRole::PpoActor))?;
-    let mut live: BTreeSet<String> = bus
-        .alive_now(&keys.alive_all(AliveRole::PpoActor), Duration::from_millis(300))?
-        .into_iter()
-        .map(|k| lpnav_proto::keys::leaf(&k).to_string())
-        .collect();
+    let mut live = LiveActors::default();
+    for key in bus.alive_now(&keys.alive_all(AliveRole::PpoActor), Duration::from_millis(300))? {
+        live.joined(&key);
+    }
     let curriculum_pub = bus.latest_publisher::<CurriculumUpdate>(&keys.curriculum(&cfg.policy))?;
     curriculum_pub.send(&curriculum_update(&curriculum, ppo.version(), epoch))?;
     // Per actor, the seq of its newest chunk taken off the wire (see
@@ -498,8 +498,6 @@ pub fn run_learner(
     let mut env_steps_window = 0u64;
     let mut window_start = Instant::now();
     let mut last_checkpoint_version = ppo.version();
-    // Actors that left and may come back (counted as restarts when they do).
-    let mut left: BTreeSet<String> = BTreeSet::new();
 
     'outer: while !stop.load(Ordering::Relaxed) && (cfg.iterations == 0 || ppo.version() < cfg.iterations) {
         // 1. Assemble a batch: K chunks, or one from each live actor.
@@ -507,19 +505,17 @@ pub fn run_learner(
         let mut from: BTreeSet<String> = pending.iter().map(|c| c.actor_id.clone()).collect();
         loop {
             while let Some(ev) = alive.try_recv()? {
-                let id = lpnav_proto::keys::leaf(ev.key()).to_string();
                 match ev {
-                    AliveEvent::Joined(_) => {
-                        if left.remove(&id) {
+                    AliveEvent::Joined(key) => {
+                        if let Some(id) = live.joined(&key) {
                             summary.actor_restarts += 1;
                             eprintln!("learner: actor {id} is back ({} restarts in all)", summary.actor_restarts);
                         }
-                        live.insert(id);
                     }
-                    AliveEvent::Left(_) => {
-                        live.remove(&id);
-                        eprintln!("learner: actor {id} left at iteration {}; {} live", ppo.version(), live.len());
-                        left.insert(id);
+                    AliveEvent::Left(key) => {
+                        if let Some(id) = live.left(&key) {
+                            eprintln!("learner: actor {id} left at iteration {}; {} live", ppo.version(), live.len());
+                        }
                     }
                 }
             }
@@ -546,7 +542,7 @@ pub fn run_learner(
             let full = if cfg.chunks_per_update > 0 {
                 pending.len() >= target
             } else {
-                live.iter().all(|a| from.contains(a)) && !pending.is_empty()
+                live.ids().all(|a| from.contains(a)) && !pending.is_empty()
             };
             if full || (Instant::now() > deadline && pending.len() >= cfg.min_chunks) {
                 break;
@@ -708,7 +704,7 @@ pub fn run_learner(
     // The file of this run's last version (written above or at an earlier
     // checkpoint of this run), not whatever is newest in the directory.
     summary.final_checkpoint = Some(dir.checkpoint(ppo.version())).filter(|p| p.is_file());
-    summary.actors_live = live.clone();
+    summary.actors_live = live.ids().cloned().collect();
     let _ = log.save_png(&dir.curves());
     bar.finish_and_clear();
     summary.wall_s = started.elapsed().as_secs_f64();

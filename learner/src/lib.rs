@@ -18,6 +18,7 @@
 //! ```
 pub mod curves;
 mod learner;
+mod live;
 mod rundir;
 
 pub use learner::{auto_learner_threads, machine_cores, run_learner, ActorIntake, LagHistogram, LearnerConfig, LearnerError, LearnerSummary};

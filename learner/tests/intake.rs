@@ -226,14 +226,13 @@ fn one_chunk_per_live_actor_ignores_collectors_and_survives_a_bad_actor() {
     let d = dims();
     let tokens = std::sync::Mutex::new(Vec::new());
     let l = Running::start("per-actor", learner_cfg(0, 2, 10.0), |peer| {
-        let k = peer.keys();
         let mut t = tokens.lock().unwrap();
         t.push(
-            peer.declare_alive(&k.alive(AliveRole::PpoActor, "actor-a"))
+            peer.declare_alive(AliveRole::PpoActor, "actor-a")
                 .unwrap(),
         );
         t.push(
-            peer.declare_alive(&k.alive(AliveRole::DemoCollector, "collector-0"))
+            peer.declare_alive(AliveRole::DemoCollector, "collector-0")
                 .unwrap(),
         );
     });
@@ -246,7 +245,7 @@ fn one_chunk_per_live_actor_ignores_collectors_and_survives_a_bad_actor() {
     // Iteration 2: a second actor joins and sends a misfit chunk.
     let b_token = l
         .peer
-        .declare_alive(&l.peer.keys().alive(AliveRole::PpoActor, "actor-b"))
+        .declare_alive(AliveRole::PpoActor, "actor-b")
         .unwrap();
     std::thread::sleep(Duration::from_millis(500));
     let b = l.publisher("actor-b");

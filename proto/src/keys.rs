@@ -9,7 +9,7 @@
 //! | `lpnav/<run>/curriculum/<policy>` | [`CurriculumUpdate`](crate::messages::CurriculumUpdate) (also a queryable for late joiners) |
 //! | `lpnav/<run>/stats/<actor>` | [`EpisodeStats`](crate::messages::EpisodeStats) |
 //! | `lpnav/<run>/hello/<actor>` | [`ActorHello`](crate::messages::ActorHello) |
-//! | `lpnav/<run>/alive/<role>/<id>` | liveliness token of a live actor ([`AliveRole`]: PPO actor or demo collector) |
+//! | `lpnav/<run>/alive/<role>/<id>/<session>` | liveliness token of a live actor ([`AliveRole`]: PPO actor or demo collector; `<session>`: its Zenoh session id, one per process start) |
 //! | `lpnav/<source>/telemetry/<stream>` | [`Telemetry`](crate::messages::Telemetry) |
 //! | `lpnav/<source>/goal` | [`NavGoal`](crate::messages::NavGoal) |
 //!
@@ -108,13 +108,17 @@ impl Keys {
     pub fn hello_all(&self) -> String {
         self.key("hello", "*")
     }
-    /// `lpnav/<run>/alive/<role>/<id>`: the token a live process holds.
-    pub fn alive(&self, role: AliveRole, id: &str) -> String {
-        self.key("alive", &format!("{}/{id}", role.segment()))
+    /// `lpnav/<run>/alive/<role>/<id>/<session>`: the token a live process
+    /// holds. The session segment makes each start of a process its own
+    /// token: Zenoh merges tokens of one key, so a restarted actor whose
+    /// token appeared before its dead predecessor's was withdrawn would
+    /// otherwise show neither a leave nor a join.
+    pub fn alive(&self, role: AliveRole, id: &str, session: &str) -> String {
+        self.key("alive", &format!("{}/{id}/{session}", role.segment()))
     }
     /// Every live process of one role.
     pub fn alive_all(&self, role: AliveRole) -> String {
-        self.key("alive", &format!("{}/*", role.segment()))
+        self.key("alive", &format!("{}/*/*", role.segment()))
     }
     /// `lpnav/<source>/telemetry/<stream>`
     pub fn telemetry(&self, stream: &str) -> String {
@@ -133,6 +137,24 @@ impl Keys {
 /// Every telemetry stream of every source.
 pub fn telemetry_everywhere() -> String {
     format!("{ROOT}/*/telemetry/**")
+}
+
+/// Who holds a liveliness token: the process id and the session (one per
+/// start of that process), read from `lpnav/<run>/alive/<role>/<id>/<session>`.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct AliveHolder {
+    pub id: String,
+    pub session: String,
+}
+
+impl AliveHolder {
+    /// `None` for a key that is not a liveliness token's.
+    pub fn from_key(key: &str) -> Option<Self> {
+        let mut rest = key.rsplit('/');
+        let (session, id, _role, alive) = (rest.next()?, rest.next()?, rest.next()?, rest.next()?);
+        (alive == "alive" && !id.is_empty() && !session.is_empty())
+            .then(|| Self { id: id.to_string(), session: session.to_string() })
+    }
 }
 
 /// The last segment of a key (the actor id of `lpnav/<run>/traj/<actor>`).

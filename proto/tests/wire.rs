@@ -304,9 +304,12 @@ fn keys_are_built_in_one_place() {
     assert_eq!(k.curriculum("backbone"), "lpnav/run-7/curriculum/backbone");
     assert_eq!(k.telemetry("actor-0.env3"), "lpnav/run-7/telemetry/actor-0.env3");
     assert_eq!(k.telemetry_all(), "lpnav/run-7/telemetry/**");
-    assert_eq!(k.alive(keys::AliveRole::PpoActor, "a"), "lpnav/run-7/alive/ppo-actor/a");
-    assert_eq!(k.alive(keys::AliveRole::DemoCollector, "c"), "lpnav/run-7/alive/demo-collector/c");
-    assert_eq!(k.alive_all(keys::AliveRole::PpoActor), "lpnav/run-7/alive/ppo-actor/*");
+    assert_eq!(k.alive(keys::AliveRole::PpoActor, "a", "z1"), "lpnav/run-7/alive/ppo-actor/a/z1");
+    assert_eq!(k.alive(keys::AliveRole::DemoCollector, "c", "z2"), "lpnav/run-7/alive/demo-collector/c/z2");
+    assert_eq!(k.alive_all(keys::AliveRole::PpoActor), "lpnav/run-7/alive/ppo-actor/*/*");
+    let holder = keys::AliveHolder::from_key("lpnav/run-7/alive/ppo-actor/a/z1").expect("a token key");
+    assert_eq!((holder.id.as_str(), holder.session.as_str()), ("a", "z1"));
+    assert_eq!(keys::AliveHolder::from_key("lpnav/run-7/traj/actor-0"), None, "not a token");
     assert_eq!(keys::telemetry_everywhere(), "lpnav/*/telemetry/**");
     assert_eq!(keys::leaf("lpnav/run-7/traj/actor-0"), "actor-0");
     assert!(matches!(Keys::new(""), Err(KeyError::Empty { .. })));

@@ -103,6 +103,13 @@ fn both_actors_killed_with_sigkill_are_restarted_and_training_resumes_then_ctrl_
         read(&err).matches("restarted (pid").count() >= 2
     });
     wait_for("training resumed", 300, &mut g, &err, || rows(&run).len() >= at_kill + 3);
+    // The supervisor spawning an actor is not the learner seeing it back:
+    // a restarted actor loads its model before it declares its token, and
+    // one actor alone can fill batches meanwhile. Wait for the learner to
+    // count both, then for a row written after that.
+    wait_for("the learner saw both actors back", 300, &mut g, &err, || read(&err).matches("is back (").count() >= 2);
+    let at_back = rows(&run).len();
+    wait_for("a row after both came back", 300, &mut g, &err, || rows(&run).len() > at_back);
     let restarted = children_with(g.pid(), " actor ");
     assert_eq!(restarted.len(), 2, "two live actors again: {restarted:?}");
     assert!(restarted.iter().all(|p| !actors.contains(p)), "new processes");

@@ -58,6 +58,17 @@ class Odometry_(IdlStruct, typename="lpnav.msg.dds_.Odometry_"):
     lin_vel_body: array[float32, 3]
 
 
+# LowState_ on the wire, little endian, every member at its natural
+# alignment (none is wider than 4 bytes). XCDR1: no padding at a struct's
+# end, unlike the C layout the CRC uses, so the first motor's mode follows
+# the IMU's int16 temperature with one byte of padding, not three. XCDR2:
+# the array of 35 motor structs is preceded by a DHEADER, its byte length.
+LOWSTATE_MOTORS_AT = 19  # values before motor_state: 2 + 1 + 1 + 1 + 13 + 1
+LOWSTATE_XCDR1 = "<2I2B2xI13fh" + "B1x4f2hf7I" + "B3x4f2hf7I" * 34 + "40B5I"
+LOWSTATE_XCDR2 = "<2I2B2xI13fh" + "2xI" + "B3x4f2hf7I" * 35 + "40B5I"
+LOWSTATE_MOTORS_BYTES = 35 * struct.calcsize("<B3x4f2hf7I")
+
+
 def quantile(values, q):
     if not values:
         return None
@@ -154,6 +165,8 @@ class StandIn:
         # anew costs more than the physics step.
         if not hasattr(self, "_state"):
             self._state = unitree_hg_msg_dds__LowState_()
+            # cyclonedds' writer calls sample.serialize(use_version_2=...).
+            self._state.serialize = self.fast_serialize
         st = self._state
         st.tick = tick
         st.mode_machine = self.args.mode_machine
@@ -184,7 +197,29 @@ class StandIn:
         fields += list(st.wireless_remote) + list(st.reserve) + [st.crc]
         packed = struct.pack(self.crc._CRC__packFmtHGLowState, *fields)
         words = np.frombuffer(packed, dtype="<u4")[:-1].copy()
-        return self.crc.crc_lib.crc32_core(words.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32)), len(words))
+        crc = self.crc.crc_lib.crc32_core(words.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32)), len(words))
+        # The same values in wire order, for `fast_serialize` (which adds
+        # the CRC the message holds when it is written).
+        self._state_fields = fields[:-1]
+        return crc
+
+    def fast_serialize(self, use_version_2=False, **kwargs):
+        """`LowState_.serialize` for the state `lowstate` just filled:
+        cyclonedds' generic encoder costs ~0.56 ms of the 2 ms tick, this
+        ~0.02 ms. `check_fast_serialize` proved it byte for byte at start."""
+        if kwargs:
+            return LowState_.serialize(self._state, use_version_2=use_version_2, **kwargs)
+        f, crc = self._state_fields, self._state.crc
+        if use_version_2:
+            at = LOWSTATE_MOTORS_AT
+            return b"\x00\x07\x00\x00" + struct.pack(LOWSTATE_XCDR2, *f[:at], LOWSTATE_MOTORS_BYTES, *f[at:], crc)
+        return b"\x00\x01\x00\x00" + struct.pack(LOWSTATE_XCDR1, *f, crc)
+
+    def check_fast_serialize(self, st):
+        for v2 in (False, True):
+            reference = LowState_.serialize(st, use_version_2=v2)
+            if self.fast_serialize(use_version_2=v2) != reference:
+                sys.exit(f"g1_standin: the fast LowState encoding (XCDR{2 if v2 else 1}) disagrees with cyclonedds' own")
 
     def tof_frame(self, seq):
         ranges = [math.inf] * 192
@@ -209,6 +244,7 @@ class StandIn:
         probe = self.lowstate(7)
         if self.crc.Crc(probe) != probe.crc:
             sys.exit("g1_standin: the fast LowState CRC disagrees with the SDK's CRC().Crc")
+        self.check_fast_serialize(probe)
         ChannelFactoryInitialize(a.domain, a.interface)
         sub = ChannelSubscriber("rt/lowcmd", LowCmd_)
         sub.Init(self.on_lowcmd, 10)

@@ -403,6 +403,7 @@ pub fn run_learner(
     ppo_cfg: &PpoConfig,
     model_cfg: &BackboneConfig,
     curriculum_cfg: &VelocityCurriculumConfig,
+    mirror: Option<lpnav_ppo::Mirror>,
     resume: bool,
     stop: &AtomicBool,
 ) -> Result<LearnerSummary, LearnerError> {
@@ -423,6 +424,10 @@ pub fn run_learner(
     // the update: the new statistics travel with the next weights.
     let normalize_after = ppo_cfg.update_normalizers;
     let mut ppo = Ppo::new(model, PpoConfig { update_normalizers: false, ..ppo_cfg.clone() })?;
+    if let Some(m) = mirror {
+        ppo.set_mirror(m)?;
+    }
+    ppo.check_ready()?;
     let mut summary = LearnerSummary::default();
     // One curriculum for the whole run, fed by every actor's episodes: its
     // promotion thresholds describe the population, not one actor's envs.
@@ -619,7 +624,7 @@ pub fn run_learner(
         if normalize_after {
             // The assembled batch already holds the raw observations (whole
             // critic rows) on the device: fold them in as they are.
-            lpnav_model::ActorCritic::update_normalizers(ppo.model_mut(), &assembled.obs, &assembled.critic_obs)?;
+            ppo.fold_into_normalizers(&assembled.obs, &assembled.critic_obs)?;
         }
         // Bounded by the actors there are (chunk senders that stopped
         // without a liveliness token leave no entry behind).

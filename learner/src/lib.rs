@@ -13,7 +13,7 @@
 //! let bus = Bus::open(&BusConfig::local_hub("run-1"))?;
 //! let dir = RunDir::create("runs/run-1".as_ref())?;
 //! let stop = AtomicBool::new(false);
-//! run_learner(&bus, &dir, &LearnerConfig::default(), &Default::default(), &Default::default(), &Default::default(), false, &stop)?;
+//! run_learner(&bus, &dir, &LearnerConfig::default(), &Default::default(), &Default::default(), &Default::default(), None, false, &stop)?;
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 pub mod curves;

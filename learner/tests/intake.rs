@@ -76,6 +76,7 @@ impl Running {
                 &ppo,
                 &BackboneConfig::default(),
                 &Default::default(),
+                None,
                 false,
                 &s,
             );
@@ -338,6 +339,7 @@ fn bad_learner_settings_are_refused_by_name() {
         &Default::default(),
         &Default::default(),
         &Default::default(),
+        None,
         false,
         &stop,
     )

@@ -260,7 +260,18 @@ pub fn learner(args: LearnerArgs) -> Result<()> {
     let bus = Bus::open(&args.net.bus(&file.run.name).with_sender("learner")).context("opening the Zenoh session")?;
     eprintln!("learner: run `{}`, {}, writing {}", file.run.name, bus.config().describe(), dir.root.display());
     let curriculum = &file.env.nav.command.curriculum;
-    let s = run_learner(&bus, &dir, &file.learner, &file.ppo, &file.model, curriculum, args.resume, &stop)?;
+    let mirror = if file.ppo.symmetry_augmentation {
+        let tables = lpnav_sim::symmetry::ObsMirror::of_env(&file.env).map_err(|e| anyhow::anyhow!("[ppo] symmetry_augmentation: {e}"))?;
+        let dims = lpnav_model::PolicyDims { obs: tables.actor.len(), critic_obs: tables.critic.len(), action: tables.action.len() };
+        fn table(t: &lpnav_sim::symmetry::SignedPermutation) -> (&[usize], &[f32]) {
+            (t.source.as_slice(), t.sign.as_slice())
+        }
+        eprintln!("learner: symmetry augmentation on: every sample is trained on with its left-right mirror image");
+        Some(lpnav_ppo::Mirror::new(table(&tables.actor), table(&tables.critic), table(&tables.action), dims)?)
+    } else {
+        None
+    };
+    let s = run_learner(&bus, &dir, &file.learner, &file.ppo, &file.model, curriculum, mirror, args.resume, &stop)?;
     println!("lpnav learner: {} iterations ({}..{}) in {:.1} s", s.iterations, s.first_iteration, s.first_iteration + s.iterations, s.wall_s);
     println!("  env steps       {} ({:.0}/s), episodes {}", s.env_steps, s.env_steps as f64 / s.wall_s.max(1e-9), s.episodes);
     let names = |set: &std::collections::BTreeSet<String>| if set.is_empty() { "none".to_string() } else { set.iter().cloned().collect::<Vec<_>>().join(", ") };

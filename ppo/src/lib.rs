@@ -19,7 +19,7 @@ pub mod recorder;
 pub use error::PpoError;
 pub use lpnav_model::runtime::{enable_flush_to_zero, flush_to_zero_enabled, set_threads};
 pub use ppo::{
-    adapt_learning_rate, bootstrap_timeouts, clipped_surrogate_loss, compute_gae, value_loss, KlReference, LrSchedule, Ppo,
+    adapt_learning_rate, bootstrap_timeouts, clipped_surrogate_loss, compute_gae, value_loss, KlReference, LrSchedule, Mirror, Ppo,
     policy_weights_from_checkpoint, PpoConfig, RolloutBatch, UpdateStats, CHECKPOINT_FORMAT,
 };
 pub use recorder::{ChunkRecorder, StepOutcome};

@@ -145,6 +145,10 @@ pub struct PpoConfig {
     pub seed: u64,
     /// Rows per critic forward pass when recomputing values (bounds memory).
     pub value_batch_rows: usize,
+    /// Train on every sample and its left-right mirror image (rsl_rl's
+    /// symmetry data augmentation): the learner needs the mirror tables
+    /// ([`Mirror`]); each update then sees twice the samples at twice the cost.
+    pub symmetry_augmentation: bool,
 }
 
 impl Default for PpoConfig {
@@ -174,6 +178,7 @@ impl Default for PpoConfig {
             adam: AdamConfig::default(),
             seed: 0,
             value_batch_rows: 16384,
+            symmetry_augmentation: false,
         }
     }
 }
@@ -609,6 +614,103 @@ fn kl_per_dimension(old_mean: &Tensor, old_std: &Tensor, new_mean: &Tensor, new_
     })
 }
 
+/// A left-right reflection of the observations, critic observations and
+/// actions, each `mirrored[:, i] = sign[i] * x[:, source[i]]`, for
+/// [`PpoConfig::symmetry_augmentation`]. The tables come from the body
+/// (`lpnav_sim::symmetry::ObsMirror` for the G1); PPO only applies them.
+#[derive(Debug)]
+pub struct Mirror {
+    obs: (Tensor, Tensor),
+    critic_obs: (Tensor, Tensor),
+    action: (Tensor, Tensor),
+    /// The action table's sources alone (standard deviations permute
+    /// without a sign).
+    action_source: Tensor,
+}
+
+impl Mirror {
+    /// Checks each table against `dims` (length, sources in range, its own
+    /// inverse, signs of +-1); an error names the table.
+    pub fn new(
+        obs: (&[usize], &[f32]),
+        critic_obs: (&[usize], &[f32]),
+        action: (&[usize], &[f32]),
+        dims: lpnav_model::PolicyDims,
+    ) -> Result<Self, PpoError> {
+        let table = |what: &str, (source, sign): (&[usize], &[f32]), len: usize| -> Result<(Tensor, Tensor), PpoError> {
+            let bad = |why: String| PpoError::Config(format!("symmetry mirror of the {what}: {why}"));
+            if source.len() != len || sign.len() != len {
+                return Err(bad(format!("{} sources and {} signs for {len} values", source.len(), sign.len())));
+            }
+            for (i, (&s, &k)) in source.iter().zip(sign).enumerate() {
+                if s >= len || source[s] != i || k.abs() != 1.0 || sign[s] != k {
+                    return Err(bad(format!("value {i} (source {s}, sign {k}) is not a signed permutation that is its own inverse")));
+                }
+            }
+            let source: Vec<i64> = source.iter().map(|&s| s as i64).collect();
+            Ok((Tensor::from_slice(&source), Tensor::from_slice(sign)))
+        };
+        let action = table("actions", action, dims.action)?;
+        Ok(Self {
+            obs: table("observations", obs, dims.obs)?,
+            critic_obs: table("critic observations", critic_obs, dims.critic_obs)?,
+            action_source: action.0.shallow_clone(),
+            action,
+        })
+    }
+
+    fn to_device(&self, device: tch::Device) -> Self {
+        let both = |(a, b): &(Tensor, Tensor)| (a.to_device(device), b.to_device(device));
+        Self {
+            obs: both(&self.obs),
+            critic_obs: both(&self.critic_obs),
+            action: both(&self.action),
+            action_source: self.action_source.to_device(device),
+        }
+    }
+
+    fn apply((source, sign): &(Tensor, Tensor), x: &Tensor) -> Tensor {
+        x.index_select(1, source) * sign
+    }
+
+    /// The observations' mirror image `[B, obs]`.
+    pub fn mirror_obs(&self, obs: &Tensor) -> Tensor {
+        Self::apply(&self.obs, obs)
+    }
+
+    /// The actions' (or action means') mirror image `[B, A]`.
+    pub fn mirror_actions(&self, actions: &Tensor) -> Tensor {
+        Self::apply(&self.action, actions)
+    }
+
+    /// `batch` followed by its mirror image. A mirrored sample keeps its
+    /// advantage, return and value (the task is symmetric) and its
+    /// behaviour log-probability, which is exactly that of the mirrored
+    /// action under the mirrored behaviour Gaussian (mean mirrored, standard
+    /// deviations permuted). The lag vector repeats; env and step counts
+    /// double along the env axis.
+    pub fn augment(&self, batch: &RolloutBatch) -> RolloutBatch {
+        let twice = |x: &Tensor, mirrored: Tensor| Tensor::cat(&[x.shallow_clone(), mirrored], 0);
+        let repeat = |x: &Tensor| Tensor::cat(&[x.shallow_clone(), x.shallow_clone()], 0);
+        let mut policy_lag = batch.policy_lag.clone();
+        policy_lag.extend_from_slice(&batch.policy_lag);
+        RolloutBatch {
+            num_steps: batch.num_steps,
+            num_envs: 2 * batch.num_envs,
+            obs: twice(&batch.obs, Self::apply(&self.obs, &batch.obs)),
+            critic_obs: twice(&batch.critic_obs, Self::apply(&self.critic_obs, &batch.critic_obs)),
+            actions: twice(&batch.actions, Self::apply(&self.action, &batch.actions)),
+            old_log_probs: repeat(&batch.old_log_probs),
+            old_means: twice(&batch.old_means, Self::apply(&self.action, &batch.old_means)),
+            old_stds: twice(&batch.old_stds, batch.old_stds.index_select(1, &self.action_source)),
+            values: repeat(&batch.values),
+            advantages: repeat(&batch.advantages),
+            returns: repeat(&batch.returns),
+            policy_lag,
+        }
+    }
+}
+
 /// A PPO learner: the network, its optimiser and the schedule state.
 #[derive(Debug)]
 pub struct Ppo<M: ActorCritic> {
@@ -618,13 +720,15 @@ pub struct Ppo<M: ActorCritic> {
     learning_rate: f64,
     /// Updates applied so far (= the version of the current weights).
     version: u64,
+    /// Set with [`Ppo::set_mirror`]; required by `symmetry_augmentation`.
+    mirror: Option<Mirror>,
 }
 
 impl<M: ActorCritic> Ppo<M> {
     pub fn new(model: M, config: PpoConfig) -> Result<Self, PpoError> {
         config.validate()?;
         let optimizer = Adam::new(model.var_store(), config.adam);
-        Ok(Self { learning_rate: config.learning_rate, config, model, optimizer, version: 0 })
+        Ok(Self { learning_rate: config.learning_rate, config, model, optimizer, version: 0, mirror: None })
     }
 
     pub fn config(&self) -> &PpoConfig {
@@ -648,6 +752,55 @@ impl<M: ActorCritic> Ppo<M> {
         &self.optimizer
     }
 
+    /// Gives the mirror tables that `symmetry_augmentation` trains with
+    /// (checked against the model's dimensions).
+    pub fn set_mirror(&mut self, mirror: Mirror) -> Result<(), PpoError> {
+        let d = self.model.dims();
+        let len = |t: &(Tensor, Tensor)| t.0.size()[0] as usize;
+        if (len(&mirror.obs), len(&mirror.critic_obs), len(&mirror.action)) != (d.obs, d.critic_obs, d.action) {
+            return Err(PpoError::Config(format!(
+                "symmetry mirror tables of {} / {} / {} values for a model of {} / {} / {}",
+                len(&mirror.obs),
+                len(&mirror.critic_obs),
+                len(&mirror.action),
+                d.obs,
+                d.critic_obs,
+                d.action
+            )));
+        }
+        self.mirror = Some(mirror.to_device(self.model.device()));
+        Ok(())
+    }
+
+    /// The mirror tables, if given.
+    pub fn mirror(&self) -> Option<&Mirror> {
+        self.mirror.as_ref()
+    }
+
+    /// Refuses a configuration this trainer cannot run: symmetry
+    /// augmentation without mirror tables.
+    pub fn check_ready(&self) -> Result<(), PpoError> {
+        if self.config.symmetry_augmentation && self.mirror.is_none() {
+            return Err(PpoError::Config(
+                "symmetry_augmentation = true, but no mirror tables were given (the body's lpnav_sim::symmetry::ObsMirror)".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Folds raw observations into the normalisers, and their mirror
+    /// images when training on those: else a mirrored sample would be
+    /// scaled by the other side's statistics (an asymmetric mean, say).
+    pub fn fold_into_normalizers(&mut self, obs: &Tensor, critic_obs: &Tensor) -> Result<(), PpoError> {
+        self.model.update_normalizers(obs, critic_obs)?;
+        if let (Some(m), true) = (&self.mirror, self.config.symmetry_augmentation) {
+            let device = self.model.device();
+            let mirrored = |t: &(Tensor, Tensor), x: &Tensor| Mirror::apply(t, &x.to_device(device));
+            self.model.update_normalizers(&mirrored(&m.obs, obs), &mirrored(&m.critic_obs, critic_obs))?;
+        }
+        Ok(())
+    }
+
     /// Folds the chunks' observations into the normalisers (if configured)
     /// and builds the batch with the resulting critic.
     pub fn prepare_batch(&mut self, chunks: &[TrajectoryChunk]) -> Result<RolloutBatch, PpoError> {
@@ -657,7 +810,7 @@ impl<M: ActorCritic> Ppo<M> {
             for chunk in chunks {
                 let obs = Tensor::from_slice(&chunk.obs.data).reshape([-1, dims.obs as i64]);
                 let critic_obs = Tensor::from_slice(&chunk.critic_rows()).reshape([-1, dims.critic_obs as i64]);
-                self.model.update_normalizers(&obs, &critic_obs)?;
+                self.fold_into_normalizers(&obs, &critic_obs)?;
             }
         }
         RolloutBatch::assemble(chunks, &self.model, &self.config, self.version)
@@ -671,11 +824,23 @@ impl<M: ActorCritic> Ppo<M> {
     }
 
     /// `num_epochs` passes of `num_mini_batches` shuffled mini-batches.
+    ///
+    /// With `symmetry_augmentation` each mini-batch holds samples of the
+    /// batch and of its mirror image ([`Mirror::augment`]); the update's
+    /// statistics count both, `batch_size` and `samples_per_second` only
+    /// the fresh samples. Without a mirror given, augmentation is refused
+    /// where the learner starts ([`Ppo::check_ready`]); here it is skipped.
     pub fn update(&mut self, batch: &RolloutBatch) -> UpdateStats {
         let started = Instant::now();
         let config = self.config.clone();
-        let batch_size = batch.len();
+        let fresh_samples = batch.len();
         let explained_variance = batch.explained_variance();
+        let augmented = match (&self.mirror, config.symmetry_augmentation) {
+            (Some(mirror), true) => Some(mirror.augment(batch)),
+            _ => None,
+        };
+        let batch = augmented.as_ref().unwrap_or(batch);
+        let batch_size = batch.len();
         let mini_batch = batch_size.div_ceil(config.num_mini_batches).max(1);
         let device = self.model.device();
         let mut sums = StatSums::default();
@@ -816,9 +981,9 @@ impl<M: ActorCritic> Ppo<M> {
             skipped_steps: sums.skipped_steps,
             mini_batch_steps: sums.steps,
             stopped_early: sums.stopped_early,
-            batch_size,
+            batch_size: fresh_samples,
             seconds,
-            samples_per_second: (batch_size * config.num_epochs) as f64 / seconds.max(1e-12),
+            samples_per_second: (fresh_samples * config.num_epochs) as f64 / seconds.max(1e-12),
             version: self.version,
             kl_before_update,
             kl_after_epoch,

@@ -3,7 +3,7 @@ use lpnav_model::state::HostTensor;
 use lpnav_model::{Act, ActorCritic, BackboneActorCritic, BackboneConfig, MlpActorCritic, MlpActorCriticConfig, NamedState};
 use lpnav_ppo::{
     adapt_learning_rate, bootstrap_timeouts, clipped_surrogate_loss, compute_gae, value_loss, ChunkRecorder,
-    KlReference, LrSchedule, Ppo, PpoConfig, PpoError, RolloutBatch, StepOutcome,
+    KlReference, LrSchedule, Mirror, Ppo, PpoConfig, PpoError, RolloutBatch, StepOutcome,
 };
 use lpnav_proto::messages::TrajectoryChunk;
 use lpnav_proto::{F32Array, WireMessage};
@@ -522,4 +522,105 @@ fn policy_lag_and_weights_broadcast_follow_the_version() {
     let update = ppo.model().to_weights_update("backbone", ppo.version()).unwrap();
     assert_eq!(update.version, 3);
     assert!(stats.samples_per_second > 0.0 && stats.explained_variance.is_finite());
+}
+
+/// A mirror for any dims: neighbours swap with a sign flip, an odd last
+/// value maps onto itself.
+fn pair_swap(n: usize) -> (Vec<usize>, Vec<f32>) {
+    let source = (0..n).map(|i| if i % 2 == 0 { if i + 1 < n { i + 1 } else { i } } else { i - 1 }).collect();
+    let sign = (0..n).map(|i| if i % 2 == 0 && i + 1 == n { 1.0 } else { -1.0 }).collect();
+    (source, sign)
+}
+
+#[test]
+fn mirror_tables_are_checked_and_an_augmented_batch_holds_each_sample_and_its_exact_mirror() {
+    let _serial = serial();
+    let net = small_backbone(21);
+    let d = net.dims();
+    let (o, c, a) = (pair_swap(d.obs), pair_swap(d.critic_obs), pair_swap(d.action));
+    let table = |t: &(Vec<usize>, Vec<f32>)| (t.0.clone(), t.1.clone());
+    let mirror = |o: &(Vec<usize>, Vec<f32>), c: &(Vec<usize>, Vec<f32>), a: &(Vec<usize>, Vec<f32>)| {
+        Mirror::new((&o.0, &o.1), (&c.0, &c.1), (&a.0, &a.1), d)
+    };
+    // Refusals name the table and the value.
+    let short = (o.0[..d.obs - 1].to_vec(), o.1[..d.obs - 1].to_vec());
+    let err = mirror(&short, &c, &a).unwrap_err().to_string();
+    assert!(err.contains("of the observations") && err.contains(&format!("for {} values", d.obs)), "{err}");
+    let mut not_inverse = table(&a);
+    not_inverse.0[0] = 2;
+    let err = mirror(&o, &c, &not_inverse).unwrap_err().to_string();
+    assert!(err.contains("of the actions: value 0 (source 2"), "{err}");
+    let mut scaled = table(&c);
+    scaled.1[3] = 0.5;
+    assert!(mirror(&o, &scaled, &a).unwrap_err().to_string().contains("of the critic observations: value 2 (source 3, sign -1)"));
+
+    // Augmentation asked for without tables: refused before training.
+    let config = PpoConfig { steps_per_env: 6, symmetry_augmentation: true, ..Default::default() };
+    let mut ppo = Ppo::new(net, config).unwrap();
+    assert!(ppo.check_ready().unwrap_err().to_string().contains("no mirror tables"));
+    ppo.set_mirror(mirror(&o, &c, &a).unwrap()).unwrap();
+    ppo.check_ready().unwrap();
+
+    let chunk = backbone_chunk(ppo.model(), "a", 5, 6, 22);
+    let batch = ppo.prepare_batch(&[chunk]).unwrap();
+    let m = ppo.mirror().unwrap();
+    let twice = m.augment(&batch);
+    assert_eq!((twice.len(), twice.num_envs, twice.policy_lag.len()), (2 * batch.len(), 10, 2 * batch.len()));
+    let n = batch.len() as i64;
+    let second = |t: &Tensor| values_of(&t.narrow(0, n, n));
+    assert!(close(&second(&twice.obs), &values_of(&m.mirror_obs(&batch.obs))));
+    assert!(close(&second(&twice.actions), &values_of(&m.mirror_actions(&batch.actions))));
+    assert!(close(&second(&twice.advantages), &values_of(&batch.advantages)));
+    // The repeated behaviour log-probability is exact: the mirrored action
+    // under the mirrored behaviour Gaussian.
+    let log_std = twice.old_stds.narrow(0, n, n).log();
+    let mirrored_log_prob =
+        lpnav_model::policy::gaussian_log_prob(&twice.actions.narrow(0, n, n), &twice.old_means.narrow(0, n, n), &log_std);
+    let (got, want) = (values_of(&mirrored_log_prob), values_of(&batch.old_log_probs));
+    assert!(got.iter().zip(&want).all(|(g, w)| (g - w).abs() < 1e-4), "{got:?} vs {want:?}");
+    // And the update runs on both halves: statistics over the fresh samples.
+    let stats = ppo.update(&batch);
+    assert_eq!(stats.batch_size, batch.len());
+    assert!(stats.policy_loss.is_finite() && stats.mini_batch_steps == 20);
+}
+
+/// A bandit whose reward is left-right symmetric (obs x -> -x, action a ->
+/// -a: the best action is 0.6 sign(x)), sampled only on the right
+/// (x in 0.3..1). Trained on the mirror images too, the policy learns the
+/// left half it never visits; without them it answers the left like the
+/// right.
+#[test]
+fn symmetry_augmentation_learns_the_mirror_half_of_a_task_from_one_half() {
+    let _serial = serial();
+    let train = |augment: bool| -> f32 {
+        let net = tiny_mlp(5);
+        let config = PpoConfig { steps_per_env: 8, symmetry_augmentation: augment, ..Default::default() };
+        let mut ppo = Ppo::new(net, config).unwrap();
+        let flip = (vec![0usize], vec![-1.0f32]);
+        ppo.set_mirror(Mirror::new((&flip.0, &flip.1), (&flip.0, &flip.1), (&flip.0, &flip.1), ppo.model().dims()).unwrap())
+            .unwrap();
+        for _ in 0..60 {
+            let (envs, steps) = (64usize, 8usize);
+            let mut recorder = ChunkRecorder::new("half", ppo.version(), envs, steps, ppo.model().dims());
+            for _ in 0..steps {
+                let x = Tensor::rand([envs as i64, 1], (Kind::Float, Device::Cpu)) * 0.7 + 0.3;
+                let act = ppo.model().act(&x, &x);
+                let rewards = values_of(&-(&act.action - 0.6).square().squeeze_dim(1));
+                let ones = vec![1.0; envs];
+                let outcome =
+                    StepOutcome { rewards: &rewards, dones: &ones, timeouts: &vec![0.0; envs], timeout_critic_obs: &[] };
+                recorder.record(&values_of(&x), &values_of(&x), &act, &outcome).unwrap();
+            }
+            let std = values_of(&ppo.model().action_std());
+            let chunk = recorder.finish(&std, &vec![0.0; envs]).unwrap();
+            ppo.train_on_chunks(&[chunk]).unwrap();
+        }
+        let left = Tensor::from_slice(&[-0.8f32, -0.6, -0.4]).reshape([3, 1]);
+        let mean = values_of(&tch::no_grad(|| ppo.model().action_mean(&left)));
+        mean.iter().map(|m| (m + 0.6).abs()).fold(0.0, f32::max)
+    };
+    let (with, without) = (train(true), train(false));
+    eprintln!("largest error on the unseen left half: {with:.3} augmented, {without:.3} not");
+    assert!(with < 0.2, "augmented: the left half's action is off by {with}");
+    assert!(without > 0.5, "without the mirror images the left half is not learned: off by {without}");
 }

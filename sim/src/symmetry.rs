@@ -177,6 +177,18 @@ impl ObsMirror {
     }
 }
 
+impl ObsMirror {
+    /// The tables of the robot and sensors an env config builds (loads the
+    /// training model; the learner calls this once).
+    pub fn of_env(cfg: &crate::env::EnvConfig) -> Result<Self, String> {
+        let mut model = crate::scene::load_training_model(cfg.obstacle_pool, &crate::scene::default_cache_dir())
+            .map_err(|e| format!("loading the training model for the mirror tables: {e}"))?;
+        let g1 = G1::configure(&mut model, &cfg.robot).map_err(|e| e.to_string())?;
+        let rays = lpnav_nav::raygrid::RayGeometry::new(&cfg.nav.sensors.grid, &cfg.nav.sensors.mounts);
+        Self::new(&model, &g1, &rays)
+    }
+}
+
 /// Rays in frame order (front, left, right; 64 each): the ray whose origin
 /// and direction are the reflection of ray k's sees, in the mirrored world,
 /// what ray k sees in this one.

@@ -121,6 +121,7 @@ fn a_running_learner_counts_and_survives_crafted_trajectory_envelopes() {
             &ppo,
             &BackboneConfig::default(),
             &Default::default(),
+            None,
             false,
             &s,
         )

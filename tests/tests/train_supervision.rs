@@ -239,3 +239,23 @@ fn a_run_directory_holds_one_run() {
     );
     assert_eq!(read(&run.join("scalars.csv")), first_rows, "refused before writing anything");
 }
+
+#[test]
+fn symmetry_augmentation_trains_end_to_end_with_the_g1_mirror_tables() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The line lands in small_config's [ppo] table.
+    let cfg = small_config(dir.path(), "sup-mirror", "symmetry_augmentation = true\n");
+    let run = dir.path().join("runs/sup-mirror");
+    let (mut g, out, err) = train(dir.path(), &cfg, &["--iterations", "3"], "mirror");
+    let status = g.wait_timeout(Duration::from_secs(300)).expect("the run ends");
+    let (stdout, stderr) = (read(&out), read(&err));
+    assert!(status.success(), "{stdout}\n{stderr}");
+    assert!(stderr.contains("symmetry augmentation on"), "{stderr}");
+    let rows = rows(&run);
+    assert_eq!(rows.len(), 3, "{stdout}");
+    // 4 envs x 24 steps, trained with their mirror images: twice the
+    // mini-batch samples, the same fresh-sample count in the log.
+    assert!(rows.iter().all(|r| r.env_steps > 0.0 && r.policy_loss.is_finite() && r.value_loss.is_finite()), "{stdout}");
+    let resolved = read(&run.join("config.toml"));
+    assert!(resolved.contains("symmetry_augmentation = true"), "the resolved config records it: {resolved}");
+}

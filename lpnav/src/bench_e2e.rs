@@ -188,16 +188,28 @@ pub fn measure_costs(config: &Path, steps: usize) -> Result<CostRow> {
     }
     let stepped = steps.max(chunk_steps * per_update) as f64 * n as f64;
     let mut ppo = lpnav_ppo::Ppo::new(net, lpnav_ppo::PpoConfig { update_normalizers: false, ..file.ppo.clone() })?;
-    let batch_chunks: Vec<_> = chunks.iter().take(per_update).cloned().collect();
+    let mut batch_chunks: Vec<_> = chunks.iter().take(per_update).cloned().collect();
     let samples = (batch_chunks.len() * n * chunk_steps) as f64;
+    // The learner's iteration as `run_learner` runs it: chunks `policy_lag`
+    // versions old (an on-policy batch skips the update-start forward
+    // pass), the update, then the normaliser fold.
+    let mut learner_iteration = |ppo: &mut lpnav_ppo::Ppo<BackboneActorCritic>| -> Result<()> {
+        for c in &mut batch_chunks {
+            c.policy_version = ppo.version().saturating_sub(file.actor.policy_lag);
+        }
+        let batch = ppo.prepare_batch(&batch_chunks)?;
+        ppo.update(&batch);
+        if file.ppo.update_normalizers {
+            ppo.fold_into_normalizers(&batch.obs, &batch.critic_obs)?;
+        }
+        Ok(())
+    };
     // One untimed update warms libtorch's allocator and kernels.
-    let warm = ppo.prepare_batch(&batch_chunks)?;
-    ppo.update(&warm);
+    learner_iteration(&mut ppo)?;
     let updates = 2;
     let t = Instant::now();
     for _ in 0..updates {
-        let batch = ppo.prepare_batch(&batch_chunks)?;
-        ppo.update(&batch);
+        learner_iteration(&mut ppo)?;
     }
     let learner_s = t.elapsed().as_secs_f64() / updates as f64;
     Ok(CostRow {

@@ -296,6 +296,11 @@ pub struct RolloutBatch {
     pub returns: Tensor,
     /// Learner version minus the chunk's policy version, per sample.
     pub policy_lag: Vec<u64>,
+    /// Every sample was collected by exactly the policy this batch trains
+    /// (lag 0, and no normaliser folded in since): the behaviour means and
+    /// standard deviations are then the update's starting point, and
+    /// `kl_reference = "update_start"` needs no forward pass of its own.
+    pub behaviour_is_current: bool,
 }
 
 impl RolloutBatch {
@@ -409,6 +414,7 @@ impl RolloutBatch {
             advantages: on_device(&advantages),
             returns: on_device(&returns),
             policy_lag,
+            behaviour_is_current: false,
         })
     }
 
@@ -707,6 +713,9 @@ impl Mirror {
             advantages: repeat(&batch.advantages),
             returns: repeat(&batch.returns),
             policy_lag,
+            // The mirrored half was collected by the mirror image of the
+            // behaviour policy, not by the policy being trained.
+            behaviour_is_current: false,
         }
     }
 }
@@ -813,7 +822,9 @@ impl<M: ActorCritic> Ppo<M> {
                 self.fold_into_normalizers(&obs, &critic_obs)?;
             }
         }
-        RolloutBatch::assemble(chunks, &self.model, &self.config, self.version)
+        let mut batch = RolloutBatch::assemble(chunks, &self.model, &self.config, self.version)?;
+        batch.behaviour_is_current = !self.config.update_normalizers && batch.policy_lag.iter().all(|&lag| lag == 0);
+        Ok(batch)
     }
 
     /// [`prepare_batch`](Self::prepare_batch) then [`update`](Self::update).
@@ -850,6 +861,10 @@ impl<M: ActorCritic> Ppo<M> {
         // any a caller's own backward pass left behind.
         self.optimizer.zero_grad();
         let update_start = (config.kl_reference == KlReference::UpdateStart && batch_size > 0).then(|| {
+            if batch.behaviour_is_current {
+                // The actors' own means: the same policy, already computed.
+                return (batch.old_means.shallow_clone(), batch.old_stds.shallow_clone());
+            }
             tch::no_grad(|| {
                 let mean = self.model.action_mean(&batch.obs);
                 let std = self.model.log_std().exp().expand_as(&mean).contiguous();

@@ -624,3 +624,46 @@ fn symmetry_augmentation_learns_the_mirror_half_of_a_task_from_one_half() {
     assert!(with < 0.2, "augmented: the left half's action is off by {with}");
     assert!(without > 0.5, "without the mirror images the left half is not learned: off by {without}");
 }
+
+/// On-policy batches take the update's starting point from the actors'
+/// own behaviour means (no forward pass of the whole batch): the update
+/// is the one the forward pass gives, to float rounding.
+#[test]
+fn an_on_policy_batch_starts_its_kl_from_the_behaviour_means_and_trains_the_same() {
+    let _serial = serial();
+    let config = PpoConfig { update_normalizers: false, ..Default::default() };
+    // One network and one rollout for both runs: other tests draw from
+    // libtorch's global generator meanwhile.
+    let start = small_backbone(3);
+    let weights = start.state_dict().unwrap();
+    let chunk = backbone_chunk(&start, "a", 8, 24, 4);
+    let run = |shortcut: bool| {
+        let mut net = small_backbone(3);
+        net.load_state_dict(&weights).unwrap();
+        let mut ppo = Ppo::new(net, config.clone()).unwrap();
+        let mut batch = ppo.prepare_batch(std::slice::from_ref(&chunk)).unwrap();
+        assert!(batch.behaviour_is_current, "lag 0, no normaliser folded: the behaviour is the current policy");
+        batch.behaviour_is_current = shortcut;
+        let stats = ppo.update(&batch);
+        (ppo.model().state_dict().unwrap(), stats)
+    };
+    let ((fast, fast_stats), (full, full_stats)) = (run(true), run(false));
+    let mut largest = 0.0f32;
+    for (name, t) in full.iter() {
+        let (a, b) = (t.to_f32_vec(), fast.get(name).expect("same names").to_f32_vec());
+        largest = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(largest, f32::max);
+    }
+    assert!(largest < 1e-5, "weights differ by {largest}");
+    assert!((fast_stats.kl_update - full_stats.kl_update).abs() < 1e-6, "{} vs {}", fast_stats.kl_update, full_stats.kl_update);
+    assert_eq!(fast_stats.mini_batch_steps, full_stats.mini_batch_steps);
+
+    // Not when the samples lag or the normalisers moved since they were taken.
+    let mut ppo = Ppo::new(small_backbone(3), config.clone()).unwrap();
+    let old = backbone_chunk(ppo.model(), "a", 8, 24, 4);
+    let batch = ppo.prepare_batch(std::slice::from_ref(&old)).unwrap();
+    ppo.update(&batch);
+    assert!(!ppo.prepare_batch(&[old]).unwrap().behaviour_is_current, "lag 1");
+    let mut folding = Ppo::new(small_backbone(3), PpoConfig::default()).unwrap();
+    let chunk = backbone_chunk(folding.model(), "a", 8, 24, 4);
+    assert!(!folding.prepare_batch(&[chunk]).unwrap().behaviour_is_current, "normalisers folded before the update");
+}

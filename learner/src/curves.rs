@@ -106,6 +106,14 @@ scalar_row! {
     /// Adam steps the update ran: epochs x mini-batches, fewer when the KL
     /// stop (`[ppo] kl_stop_factor`) ended it early.
     mini_batch_steps,
+    /// Episodes the actors finished during the iteration, and the shares of
+    /// them that ended in a fall, a hard collision or at the goal (the rest
+    /// timed out): with a teacher-driven share of obstacle layouts, episode
+    /// length alone mixes walks cut short by the goal with falls.
+    episodes_finished,
+    fall_share,
+    collision_share,
+    goal_share,
 }
 
 impl std::ops::Index<usize> for ScalarRow {
@@ -180,7 +188,7 @@ impl ScalarLog {
         let iteration: Column = |r| r.iteration;
         // The episode length also against samples and learner CPU hours:
         // what a run costs, comparable across batch sizes and machines.
-        let panels: [(&str, &str, Column, Column); 7] = [
+        let panels: [(&str, &str, Column, Column); 8] = [
             ("mean episode reward", "PPO iteration", iteration, |r| r.mean_reward),
             ("mean episode length (policy steps)", "PPO iteration", iteration, |r| r.mean_episode_length),
             ("mean episode length (policy steps)", "samples (millions)", |r| r.env_steps / 1e6, |r| r.mean_episode_length),
@@ -188,6 +196,7 @@ impl ScalarLog {
             ("track_goal_velocity per episode", "PPO iteration", iteration, |r| r.track_goal_velocity),
             ("env steps / s", "PPO iteration", iteration, |r| r.env_steps_per_s),
             ("velocity curriculum: commanded-speed cap (m/s)", "PPO iteration", iteration, |r| r.curriculum_v_max),
+            ("share of episodes ending in a fall", "PPO iteration", iteration, |r| r.fall_share),
         ];
         let (w, h) = (900u32, 260u32);
         let mut stacked = lpnav_plot::Canvas::new(w, h * panels.len() as u32, lpnav_plot::Rgba::WHITE);

@@ -499,6 +499,7 @@ pub fn run_learner(
     let mut rewards: Vec<f32> = vec![];
     let mut lengths: Vec<f32> = vec![];
     let mut tracking: Vec<f32> = vec![];
+    let mut ends = EpisodeEnds::default();
     let mut pending: Vec<TrajectoryChunk> = vec![];
     let mut env_steps_window = 0u64;
     let mut window_start = Instant::now();
@@ -529,6 +530,7 @@ pub fn run_learner(
                 for e in &s.message.episodes {
                     rewards.push(e.total_reward);
                     lengths.push(e.length_steps as f32);
+                    ends.count(e.end);
                     if let Some((_, v)) = e.reward_terms.iter().find(|(n, _)| n == "track_goal_velocity") {
                         tracking.push(*v);
                     }
@@ -674,6 +676,10 @@ pub fn run_learner(
             learning_rate_step_mean: upd.learning_rate_mean,
             learning_rate_step_max: upd.learning_rate_max,
             mini_batch_steps: upd.mini_batch_steps as f64,
+            episodes_finished: ends.total as f64,
+            fall_share: ends.share(ends.falls),
+            collision_share: ends.share(ends.collisions),
+            goal_share: ends.share(ends.goals),
         })
         .map_err(io(&dir.scalars()))?;
         bar.set_position(ppo.version());
@@ -689,6 +695,7 @@ pub fn run_learner(
         rewards.clear();
         lengths.clear();
         tracking.clear();
+        ends = EpisodeEnds::default();
         env_steps_window = 0;
         window_start = Instant::now();
         if cfg.plot_every > 0 && ppo.version() % cfg.plot_every == 0 {
@@ -727,5 +734,53 @@ mod tests {
         assert_eq!(auto_learner_threads(2, 2, false), 1, "never below one thread");
         assert_eq!(auto_learner_threads(16, 4, false), 12);
         assert_eq!(auto_learner_threads(0, 0, true), 1);
+    }
+}
+
+/// How the episodes of one iteration ended.
+#[derive(Debug, Default, Clone, Copy)]
+struct EpisodeEnds {
+    total: u64,
+    falls: u64,
+    collisions: u64,
+    goals: u64,
+}
+
+impl EpisodeEnds {
+    fn count(&mut self, end: lpnav_proto::messages::EpisodeEnd) {
+        use lpnav_proto::messages::EpisodeEnd;
+        self.total += 1;
+        match end {
+            EpisodeEnd::Fall => self.falls += 1,
+            EpisodeEnd::HardCollision => self.collisions += 1,
+            EpisodeEnd::GoalReached => self.goals += 1,
+            EpisodeEnd::TimeOut | EpisodeEnd::Unfinished => {}
+        }
+    }
+
+    /// `n` of the iteration's episodes; NaN when none finished.
+    fn share(&self, n: u64) -> f64 {
+        if self.total == 0 {
+            f64::NAN
+        } else {
+            n as f64 / self.total as f64
+        }
+    }
+}
+
+#[cfg(test)]
+mod episode_end_tests {
+    use super::EpisodeEnds;
+    use lpnav_proto::messages::EpisodeEnd;
+
+    #[test]
+    fn shares_count_each_end_and_are_unknown_without_episodes() {
+        let mut ends = EpisodeEnds::default();
+        assert!(ends.share(ends.falls).is_nan());
+        for end in [EpisodeEnd::Fall, EpisodeEnd::Fall, EpisodeEnd::GoalReached, EpisodeEnd::TimeOut, EpisodeEnd::HardCollision] {
+            ends.count(end);
+        }
+        assert_eq!(ends.total, 5);
+        assert_eq!((ends.share(ends.falls), ends.share(ends.goals), ends.share(ends.collisions)), (0.4, 0.2, 0.2));
     }
 }

@@ -114,6 +114,12 @@ scalar_row! {
     fall_share,
     collision_share,
     goal_share,
+    /// The same for the episodes on obstacle layouts alone (any family but
+    /// flat: the paper's stage 2 share of an `[[env.mix]]`).
+    obstacle_episodes_finished,
+    obstacle_fall_share,
+    obstacle_collision_share,
+    obstacle_goal_share,
 }
 
 impl std::ops::Index<usize> for ScalarRow {
@@ -188,7 +194,7 @@ impl ScalarLog {
         let iteration: Column = |r| r.iteration;
         // The episode length also against samples and learner CPU hours:
         // what a run costs, comparable across batch sizes and machines.
-        let panels: [(&str, &str, Column, Column); 8] = [
+        let panels: [(&str, &str, Column, Column); 9] = [
             ("mean episode reward", "PPO iteration", iteration, |r| r.mean_reward),
             ("mean episode length (policy steps)", "PPO iteration", iteration, |r| r.mean_episode_length),
             ("mean episode length (policy steps)", "samples (millions)", |r| r.env_steps / 1e6, |r| r.mean_episode_length),
@@ -197,6 +203,7 @@ impl ScalarLog {
             ("env steps / s", "PPO iteration", iteration, |r| r.env_steps_per_s),
             ("velocity curriculum: commanded-speed cap (m/s)", "PPO iteration", iteration, |r| r.curriculum_v_max),
             ("share of episodes ending in a fall", "PPO iteration", iteration, |r| r.fall_share),
+            ("share of obstacle-layout episodes ending in a fall", "PPO iteration", iteration, |r| r.obstacle_fall_share),
         ];
         let (w, h) = (900u32, 260u32);
         let mut stacked = lpnav_plot::Canvas::new(w, h * panels.len() as u32, lpnav_plot::Rgba::WHITE);

@@ -499,7 +499,8 @@ pub fn run_learner(
     let mut rewards: Vec<f32> = vec![];
     let mut lengths: Vec<f32> = vec![];
     let mut tracking: Vec<f32> = vec![];
-    let mut ends = EpisodeEnds::default();
+    // All episodes, and those on obstacle layouts.
+    let (mut ends, mut obstacle_ends) = (EpisodeEnds::default(), EpisodeEnds::default());
     let mut pending: Vec<TrajectoryChunk> = vec![];
     let mut env_steps_window = 0u64;
     let mut window_start = Instant::now();
@@ -531,6 +532,9 @@ pub fn run_learner(
                     rewards.push(e.total_reward);
                     lengths.push(e.length_steps as f32);
                     ends.count(e.end);
+                    if e.family != lpnav_proto::layout::LayoutFamily::Flat {
+                        obstacle_ends.count(e.end);
+                    }
                     if let Some((_, v)) = e.reward_terms.iter().find(|(n, _)| n == "track_goal_velocity") {
                         tracking.push(*v);
                     }
@@ -680,6 +684,10 @@ pub fn run_learner(
             fall_share: ends.share(ends.falls),
             collision_share: ends.share(ends.collisions),
             goal_share: ends.share(ends.goals),
+            obstacle_episodes_finished: obstacle_ends.total as f64,
+            obstacle_fall_share: obstacle_ends.share(obstacle_ends.falls),
+            obstacle_collision_share: obstacle_ends.share(obstacle_ends.collisions),
+            obstacle_goal_share: obstacle_ends.share(obstacle_ends.goals),
         })
         .map_err(io(&dir.scalars()))?;
         bar.set_position(ppo.version());
@@ -695,7 +703,7 @@ pub fn run_learner(
         rewards.clear();
         lengths.clear();
         tracking.clear();
-        ends = EpisodeEnds::default();
+        (ends, obstacle_ends) = (EpisodeEnds::default(), EpisodeEnds::default());
         env_steps_window = 0;
         window_start = Instant::now();
         if cfg.plot_every > 0 && ppo.version() % cfg.plot_every == 0 {

@@ -23,7 +23,8 @@ pub const MAGIC: [u8; 4] = *b"LPNV";
 /// 2: episode tracking score, curriculum updates.
 /// 3: learner epoch on weights, trajectory chunks and curriculum updates.
 /// 4: chunk receipts on weights.
-pub const SCHEMA_VERSION: u16 = 4;
+/// 5: the layout family of each finished episode.
+pub const SCHEMA_VERSION: u16 = 5;
 /// Largest message accepted (weights of the backbone are ~2 MB; a 24-step
 /// chunk of 256 envs is ~10 MB): generous, but bounded against garbage.
 pub const MAX_MESSAGE_BYTES: usize = 256 << 20;

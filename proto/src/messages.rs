@@ -370,6 +370,9 @@ pub struct EpisodeSummary {
     /// Episode mean of the goal-velocity tracking kernel, in [0, 1]: what
     /// the learner's velocity curriculum promotes on.
     pub tracking_score: f32,
+    /// The layout family the episode ran on: with a mix of stages
+    /// (`[[env.mix]]`) the learner logs the obstacle episodes' ends apart.
+    pub family: crate::layout::LayoutFamily,
 }
 
 /// Episodes an actor finished since its last report.

@@ -136,7 +136,7 @@ proptest! {
     fn stats_roundtrip(lens in proptest::collection::vec(1u32..1000, 0..8), steps in any::<u64>()) {
         roundtrip(&EpisodeStats {
             actor_id: "a".into(), policy_version: 3, env_steps: steps,
-            episodes: lens.iter().map(|&l| EpisodeSummary { length_steps: l, total_reward: l as f32 * 0.1, end: EpisodeEnd::TimeOut,
+            episodes: lens.iter().map(|&l| EpisodeSummary { length_steps: l, total_reward: l as f32 * 0.1, end: EpisodeEnd::TimeOut, family: lpnav_proto::layout::LayoutFamily::Flat,
                 reward_terms: vec![("track_goal_velocity".into(), 1.5)], tracking_score: 0.25 }).collect(),
             curriculum: vec![("v_max".into(), 1.5)],
         });
@@ -354,7 +354,7 @@ fn fuzz_regression_nan_in_episode_stats() {
     let mut stats = EpisodeStats { actor_id: "a".into(), policy_version: 0, env_steps: 0, episodes: vec![], curriculum: vec![("v".into(), f32::NAN)] };
     assert!(encode(&header(), &stats).unwrap_err().to_string().contains("curriculum"));
     stats.curriculum.clear();
-    stats.episodes.push(EpisodeSummary { length_steps: 1, total_reward: 0.0, end: EpisodeEnd::Fall, reward_terms: vec![("x".into(), f32::INFINITY)], tracking_score: 0.5 });
+    stats.episodes.push(EpisodeSummary { length_steps: 1, total_reward: 0.0, end: EpisodeEnd::Fall, reward_terms: vec![("x".into(), f32::INFINITY)], tracking_score: 0.5, family: lpnav_proto::layout::LayoutFamily::Flat });
     assert!(encode(&header(), &stats).unwrap_err().to_string().contains("reward_terms"));
     stats.episodes[0].reward_terms.clear();
     stats.episodes[0].tracking_score = f32::NAN;

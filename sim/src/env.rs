@@ -609,6 +609,7 @@ impl G1Env {
                         // Mean goal-velocity tracking kernel over the
                         // episode, in [0, 1] (drives the velocity curriculum).
                         tracking_score: self.tracking_sum / self.steps.max(1) as f32,
+                        family: self.cfg.family,
                     },
                     metrics: self.metrics.finish(),
                     layout_seed: self.layout_seed,

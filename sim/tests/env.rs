@@ -284,6 +284,23 @@ fn a_mix_puts_its_share_of_envs_on_obstacle_layouts_under_the_teacher() {
         assert_eq!((env.layout().family, env.driver()), (family, driver), "env {i}");
         assert_eq!(env.layout().obstacles.is_empty(), family == LayoutFamily::Flat, "env {i}");
     }
+    // Each finished episode names the family it ran on (the learner logs
+    // the obstacle share's falls apart): alternating full-scale actions
+    // fell every env within a few seconds.
+    let mut v = v;
+    let mut seen: Vec<Option<LayoutFamily>> = vec![None; 8];
+    for step in 0..1000 {
+        let actions: Vec<f32> = (0..8 * 29).map(|k| if (k / 29 + k + step / 10) % 2 == 0 { 1.0 } else { -1.0 }).collect();
+        v.step(&actions).unwrap();
+        for (i, episode) in &v.finished {
+            seen[*i] = Some(episode.summary.family);
+        }
+        if seen.iter().all(Option::is_some) {
+            break;
+        }
+    }
+    let expected: Vec<Option<LayoutFamily>> = (0..8).map(|i| Some(if i >= 6 { LayoutFamily::OpenWall } else { LayoutFamily::Flat })).collect();
+    assert_eq!(seen, expected);
     let two = EnvConfig {
         mix: vec![
             EnvShare { share: 0.25, family: LayoutFamily::OpenWall, driver: Driver::Teacher },

@@ -5,7 +5,7 @@
 Each sample is an lpnav envelope (see lpnav-proto, module `envelope`):
 
     bytes 0..4   magic b"LPNV"
-    bytes 4..6   schema version, u16 little-endian (SCHEMA_VERSION below)
+    bytes 4..6   schema version, u16 little-endian (SCHEMA_VERSIONS below)
     byte  6      kind tag (5 = Telemetry; 1 trajectory, 2 demo, 3 weights,
                  4 episode stats, 6 actor hello, 7 nav goal, 8 curriculum)
     byte  7      reserved, 0
@@ -48,16 +48,18 @@ class Reader:
         return self.data[self.pos - n:self.pos].decode()
 
 
-# lpnav_proto::SCHEMA_VERSION this client was written for.
-SCHEMA_VERSION = 4
+# lpnav_proto::SCHEMA_VERSION values whose envelope header and Telemetry
+# encoding this client reads: 5 changed only EpisodeStats (each episode's
+# layout family), so a telemetry reader takes 4 and 5 alike.
+SCHEMA_VERSIONS = (4, 5)
 
 
 def decode(data):
     if data[:4] != b"LPNV":
         raise ValueError("not an lpnav envelope (magic %r)" % data[:4])
     version = struct.unpack_from("<H", data, 4)[0]
-    if version != SCHEMA_VERSION:
-        raise ValueError("lpnav schema version %d, this client reads %d" % (version, SCHEMA_VERSION))
+    if version not in SCHEMA_VERSIONS:
+        raise ValueError("lpnav schema version %d, this client reads %s" % (version, SCHEMA_VERSIONS))
     r = Reader(data, 8)
     out = {"kind": data[6], "run_id": r.string(), "sender_id": r.string(), "seq": r.varint(), "timestamp_ns": r.varint()}
     if out["kind"] == 5:

@@ -63,6 +63,11 @@ pub struct BenchArgs {
     /// Step the `walk` runs as fast as possible instead of in real time.
     #[arg(long)]
     no_realtime: bool,
+    /// Obstacle layout of the `walk` runs (a layout TOML such as
+    /// `configs/layouts/side_wall.toml`) in place of flat ground: does the
+    /// backbone keep walking with a wall in its rays?
+    #[arg(long)]
+    layout: Option<std::path::PathBuf>,
     /// Output directory of the `walk` runs (recordings, table, pictures).
     #[arg(long, default_value = "runs/walk")]
     out: std::path::PathBuf,
@@ -142,6 +147,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             min_height_m: 0.45,
             min_speed_mps: 0.35,
             min_coverage: 0.95,
+            layout: args.layout.clone(),
             out: args.out.clone(),
         };
         let summary = crate::bench_walk::run_walk(&opts)?;

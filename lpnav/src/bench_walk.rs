@@ -9,7 +9,9 @@
 //! lpnav bench walk --weights results/g1_backbone/deploy/ckpt-*.safetensors --out runs/walk
 //! ```
 //!
-//! prints one row per model and seed, a pass count per model, and writes
+//! (`--layout configs/layouts/side_wall.toml` walks the same table in an
+//! obstacle layout instead: a wall beside the path, in the rays, never in
+//! the way) prints one row per model and seed, a pass count per model, and writes
 //! `walk.csv`, `summary.json`, `paths.png`, `heights.png` and the MCAP
 //! recordings under `--out`.
 use anyhow::{bail, Context, Result};
@@ -48,6 +50,10 @@ pub struct WalkOptions {
     /// Share of the 50 Hz stream the recording must hold for a row to count
     /// (issue 15's live-telemetry bar: 0.95).
     pub min_coverage: f64,
+    /// An obstacle layout file to walk in instead of flat ground (`None`:
+    /// `--family flat`, issue 13's walk table).
+    #[serde(default)]
+    pub layout: Option<PathBuf>,
     /// Where the recordings, the table and the pictures go.
     pub out: PathBuf,
 }
@@ -118,7 +124,12 @@ fn spawn_pair(exe: &Path, opts: &WalkOptions, model: SimModel, seed: u64) -> Res
     let out = file(&log)?;
     let mut deploy = Command::new(exe);
     deploy
-        .args(["deploy", "--robot", "sim", "--model", model_name(model), "--family", "flat"])
+        .args(["deploy", "--robot", "sim", "--model", model_name(model)]);
+    match &opts.layout {
+        Some(layout) => deploy.arg("--layout").arg(layout),
+        None => deploy.args(["--family", "flat"]),
+    };
+    deploy
         .arg("--weights")
         .arg(&opts.weights)
         .args(["--goal", &format!("{},{}", opts.goal[0], opts.goal[1])])
@@ -329,8 +340,9 @@ fn write_outputs(summary: &WalkSummary, tracks: &[BasePath]) -> Result<()> {
 pub fn format_summary(summary: &WalkSummary) -> String {
     let o = &summary.options;
     let mut s = format!(
-        "lpnav bench walk: {} on flat, goal ({}, {}) m at {} m/s for {} s ({}), pass = base >= {} m and >= {} m/s toward the goal\n\n",
+        "lpnav bench walk: {} on {}, goal ({}, {}) m at {} m/s for {} s ({}), pass = base >= {} m and >= {} m/s toward the goal\n\n",
         o.weights.display(),
+        o.layout.as_ref().map_or_else(|| "flat".to_string(), |l| format!("layout {}", l.display())),
         o.goal[0],
         o.goal[1],
         o.speed,

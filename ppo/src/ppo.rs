@@ -629,9 +629,6 @@ pub struct Mirror {
     obs: (Tensor, Tensor),
     critic_obs: (Tensor, Tensor),
     action: (Tensor, Tensor),
-    /// The action table's sources alone (standard deviations permute
-    /// without a sign).
-    action_source: Tensor,
 }
 
 impl Mirror {
@@ -656,12 +653,10 @@ impl Mirror {
             let source: Vec<i64> = source.iter().map(|&s| s as i64).collect();
             Ok((Tensor::from_slice(&source), Tensor::from_slice(sign)))
         };
-        let action = table("actions", action, dims.action)?;
         Ok(Self {
+            action: table("actions", action, dims.action)?,
             obs: table("observations", obs, dims.obs)?,
             critic_obs: table("critic observations", critic_obs, dims.critic_obs)?,
-            action_source: action.0.shallow_clone(),
-            action,
         })
     }
 
@@ -671,7 +666,6 @@ impl Mirror {
             obs: both(&self.obs),
             critic_obs: both(&self.critic_obs),
             action: both(&self.action),
-            action_source: self.action_source.to_device(device),
         }
     }
 
@@ -708,7 +702,8 @@ impl Mirror {
             actions: twice(&batch.actions, Self::apply(&self.action, &batch.actions)),
             old_log_probs: repeat(&batch.old_log_probs),
             old_means: twice(&batch.old_means, Self::apply(&self.action, &batch.old_means)),
-            old_stds: twice(&batch.old_stds, batch.old_stds.index_select(1, &self.action_source)),
+            // Standard deviations permute without a sign.
+            old_stds: twice(&batch.old_stds, batch.old_stds.index_select(1, &self.action.0)),
             values: repeat(&batch.values),
             advantages: repeat(&batch.advantages),
             returns: repeat(&batch.returns),

@@ -57,10 +57,10 @@ impl SignedPermutation {
         self.source.is_empty()
     }
 
-    /// Appends `entries` (source relative to `offset`, sign) as the next values.
-    fn push_block(&mut self, offset: usize, entries: impl IntoIterator<Item = (usize, f32)>) {
+    /// Appends `entries` (source, sign) as the next values.
+    fn extend(&mut self, entries: impl IntoIterator<Item = (usize, f32)>) {
         for (source, sign) in entries {
-            self.source.push(offset + source);
+            self.source.push(source);
             self.sign.push(sign);
         }
     }
@@ -166,7 +166,7 @@ impl ObsMirror {
                 if entries.len() != term.size {
                     return Err(format!("mirror of `{}` has {} values, the layout {}", term.name, entries.len(), term.size));
                 }
-                out.push_block(0, entries);
+                out.extend(entries);
             }
             if !out.is_involution() {
                 return Err(format!("the mirror of {} is not its own inverse", l.name));
@@ -175,9 +175,7 @@ impl ObsMirror {
         };
         Ok(Self { actor: layout(crate::obs::backbone_actor())?, critic: layout(crate::obs::backbone_critic())?, action: joints })
     }
-}
 
-impl ObsMirror {
     /// The tables of the robot and sensors an env config builds (loads the
     /// training model; the learner calls this once).
     pub fn of_env(cfg: &crate::env::EnvConfig) -> Result<Self, String> {

@@ -84,6 +84,10 @@ pub struct GoalTracker {
     pub non_finite: u64,
     /// Goals whose speed was clamped to `max_speed_mps`.
     pub speed_clamped: u64,
+    /// Goals placed in the odometry frame (repeats excluded).
+    pub placed: u64,
+    /// When a placement was last said on stderr (at most one a second).
+    last_announced: Option<Instant>,
 }
 
 impl GoalTracker {
@@ -102,6 +106,8 @@ impl GoalTracker {
             from_the_future: 0,
             non_finite: 0,
             speed_clamped: 0,
+            placed: 0,
+            last_announced: None,
         }
     }
 
@@ -109,10 +115,18 @@ impl GoalTracker {
         self.source
     }
 
-    /// Places a body-frame goal given at planar pose (x, y, yaw) into the world.
-    fn place(&mut self, pose: [f32; 3], goal_body: [f32; 2], speed: f32) {
+    /// Places a body-frame goal given at planar pose (x, y, yaw) into the
+    /// world, and says where: a body-frame goal means "from where the robot
+    /// stood when it arrived", which the operator cannot otherwise see.
+    fn place(&mut self, pose: [f32; 3], goal_body: [f32; 2], speed: f32, now: Instant) {
         let d = rotate_body_to_world(pose[2], goal_body);
-        self.goal_world = Some([pose[0] + d[0], pose[1] + d[1]]);
+        let world = [pose[0] + d[0], pose[1] + d[1]];
+        self.goal_world = Some(world);
+        self.placed += 1;
+        if self.last_announced.is_none_or(|t| now.saturating_duration_since(t) >= Duration::from_secs(1)) {
+            self.last_announced = Some(now);
+            eprintln!("{}", placement_line(goal_body, world, pose, self.placed));
+        }
         let speed = speed.max(0.0);
         let max = self.limits.max_speed_mps;
         self.speed = if speed > max {
@@ -152,7 +166,7 @@ impl GoalTracker {
         // current pose would move a body-frame target along with the robot.
         let same = self.last_goal == Some((goal.goal_body, goal.speed));
         if !same {
-            self.place(pose, goal.goal_body, goal.speed);
+            self.place(pose, goal.goal_body, goal.speed, now);
             self.last_goal = Some((goal.goal_body, goal.speed));
         }
         self.last_update = Some(now);
@@ -164,7 +178,7 @@ impl GoalTracker {
         match self.source {
             GoalSource::Fixed { goal_body, speed } => {
                 if self.goal_world.is_none() {
-                    self.place(pose, goal_body, speed);
+                    self.place(pose, goal_body, speed, now);
                 }
             }
             GoalSource::Bus => match self.last_update {
@@ -181,6 +195,40 @@ impl GoalTracker {
             Some(goal_world) => GoalState::Active { goal_world, speed: self.speed },
             None => GoalState::None,
         }
+    }
+}
+
+/// The stderr line of a goal placement; [`parse_placement_line`] reads it back.
+fn placement_line(goal_body: [f32; 2], world: [f32; 2], pose: [f32; 3], placed: u64) -> String {
+    format!(
+        "lpnav deploy: goal {placed} (body [{:.3}, {:.3}]) placed at odom [{:.4}, {:.4}] from pose [{:.4}, {:.4}, {:.4} rad]",
+        goal_body[0], goal_body[1], world[0], world[1], pose[0], pose[1], pose[2]
+    )
+}
+
+/// A goal placement as `lpnav deploy` reports it on stderr.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    pub goal_body: [f32; 2],
+    pub world: [f32; 2],
+    /// The planar pose (x, y, yaw) the goal was placed from.
+    pub pose: [f32; 3],
+}
+
+/// Reads a placement line of `lpnav deploy`'s stderr (None for any other line).
+pub fn parse_placement_line(line: &str) -> Option<Placement> {
+    let rest = line.strip_prefix("lpnav deploy: goal ")?;
+    let numbers = |s: &str| -> Option<Vec<f32>> {
+        s.split(',').map(|v| v.trim().trim_end_matches(" rad").parse().ok()).collect()
+    };
+    let between = |s: &'static str| -> Option<Vec<f32>> {
+        let after = rest.split(s).nth(1)?;
+        numbers(after.split(']').next()?)
+    };
+    let (b, w, p) = (between("(body [")?, between("placed at odom [")?, between("from pose [")?);
+    match (b.as_slice(), w.as_slice(), p.as_slice()) {
+        (&[b0, b1], &[w0, w1], &[p0, p1, p2]) => Some(Placement { goal_body: [b0, b1], world: [w0, w1], pose: [p0, p1, p2] }),
+        _ => None,
     }
 }
 
@@ -277,5 +325,20 @@ mod tests {
         let nan = NavGoal { goal_body: [f32::NAN, 0.0], stamp_ns: wall + 600_000_000, ..now_goal };
         assert_eq!(t.on_message(&nan, [0.0; 3], t0, wall), Err(GoalRefusal::NonFinite));
         assert_eq!(t.non_finite, 1);
+    }
+
+    #[test]
+    fn a_placement_line_reads_back_and_placements_are_counted() {
+        let line = placement_line([6.0, 0.5], [5.9744, -0.5002], [0.01, -0.02, -0.1658], 1);
+        let p = parse_placement_line(&line).unwrap_or_else(|| panic!("parses: {line}"));
+        assert_eq!(p, Placement { goal_body: [6.0, 0.5], world: [5.9744, -0.5002], pose: [0.01, -0.02, -0.1658] });
+        assert_eq!(parse_placement_line("lpnav deploy: goal speed 4 m/s clamped"), None);
+        let mut t = GoalTracker::new(GoalSource::Bus, 0.5, LIMITS);
+        let t0 = Instant::now();
+        for (i, body) in [[1.0, 0.0], [1.0, 0.0], [2.0, 0.0]].into_iter().enumerate() {
+            let msg = NavGoal { goal_body: body, speed: 0.5, stamp_ns: i as u64 };
+            t.on_message(&msg, [0.0; 3], t0, WALL).expect("applied");
+        }
+        assert_eq!(t.placed, 2, "a repeat is a heartbeat, not a placement");
     }
 }

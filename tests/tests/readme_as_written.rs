@@ -140,21 +140,39 @@ fn train_telemetry_deploy_goal_record_as_the_readme_writes_them() {
         assert_eq!(contents.per_topic.get(&topic), Some(&n), "{topic}");
         assert_eq!(contents.schemas[&topic], schema);
     }
-    // The robot had the streamed goal (6 m ahead, 0.5 m left when it came
-    // in, which is before the recorder joined: the goal arrives within the
-    // robot's first steps, near its spawn pose) and kept it fresh (no
-    // stale-command stop) while the stream ran. The goal is placed in the
-    // world once; the body-frame offset changes as the robot moves.
+    // The robot had the streamed goal and kept it fresh (no stale-command
+    // stop) while the stream ran. A body-frame goal is placed in the world
+    // once, from the pose the robot has when it arrives (the deploy says
+    // where on stderr): that is the robot's first steps near its spawn,
+    // since the goal streams from before the recorder joined; how far the
+    // untrained robot drifted meanwhile is the machine's load, not the
+    // frame's arithmetic, so the placement pose is checked loosely and the
+    // goal against it exactly. The body-frame offset changes as it moves.
     let has_goal = |t: &Telemetry| t.goal_body[0].hypot(t.goal_body[1]) > 1.0;
     let since = recorded.iter().position(|(_, t)| has_goal(t)).unwrap_or_else(|| panic!("no recorded message carries a goal: {logs}"));
     let layout: lpnav_proto::layout::LayoutSpec =
         serde_json::from_str(&std::fs::read_to_string(dir.join("runs/deploy/layout.json")).expect("layout.json"))
             .expect("layout.json parses");
     let spawn = layout.spawn;
-    let (s, c) = spawn.yaw.sin_cos();
-    let want = [spawn.x + c * 6.0 - s * 0.5, spawn.y + s * 6.0 + c * 0.5];
+    let placed: Vec<lpnav_deploy::goal::Placement> = logs.lines().filter_map(lpnav_deploy::goal::parse_placement_line).collect();
+    assert_eq!(placed.len(), 1, "one goal, placed once (the rest are heartbeats): {logs}");
+    let at = placed[0];
+    assert_eq!(at.goal_body, [6.0, 0.5], "the goal as `lpnav goal --goal 6,0.5` sent it");
+    let (s, c) = at.pose[2].sin_cos();
+    let want = [at.pose[0] + c * 6.0 - s * 0.5, at.pose[1] + s * 6.0 + c * 0.5];
+    assert!((at.world[0] - want[0]).hypot(at.world[1] - want[1]) < 1e-3, "6,0.5 from {:?} is {want:?}, placed at {:?}", at.pose, at.world);
+    let yaw_off = (at.pose[2] - spawn.yaw).sin().atan2((at.pose[2] - spawn.yaw).cos()).abs();
+    assert!(
+        (at.pose[0] - spawn.x).hypot(at.pose[1] - spawn.y) < 1.0 && yaw_off < 0.6,
+        "the goal arrived near the spawn {spawn:?}: placed from {:?}",
+        at.pose
+    );
     let g = recorded[since].1.goal_world;
-    assert!((g[0] - want[0]).hypot(g[1] - want[1]) < 1.0, "the goal in the world: {g:?}, 6,0.5 from the spawn {spawn:?} is {want:?}");
+    assert!((g[0] - at.world[0]).hypot(g[1] - at.world[1]) < 1e-3, "telemetry's goal in the world {g:?} is the placed {:?}", at.world);
+    assert!(
+        recorded[since..].iter().filter(|(_, t)| has_goal(t) && !t.mode.starts_with("stopped")).all(|(_, t)| t.goal_world == g),
+        "a heartbeat does not move the placed goal"
+    );
     let after = &recorded[since..];
     let with_goal = after.iter().filter(|(_, t)| has_goal(t) && !t.mode.starts_with("stopped")).count();
     assert!(with_goal as f64 >= 0.95 * after.len() as f64, "{with_goal} of {} messages had a fresh goal", after.len());

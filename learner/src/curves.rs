@@ -120,6 +120,11 @@ scalar_row! {
     obstacle_fall_share,
     obstacle_collision_share,
     obstacle_goal_share,
+    /// Mean length (policy steps) and fall share of the episodes on flat
+    /// ground alone: issue 13's stage (a) (>= 18 s of a 20 s episode) read
+    /// without the obstacle share's collisions and goal arrivals.
+    flat_mean_episode_length,
+    flat_fall_share,
 }
 
 impl std::ops::Index<usize> for ScalarRow {
@@ -194,7 +199,7 @@ impl ScalarLog {
         let iteration: Column = |r| r.iteration;
         // The episode length also against samples and learner CPU hours:
         // what a run costs, comparable across batch sizes and machines.
-        let panels: [(&str, &str, Column, Column); 9] = [
+        let panels: [(&str, &str, Column, Column); 10] = [
             ("mean episode reward", "PPO iteration", iteration, |r| r.mean_reward),
             ("mean episode length (policy steps)", "PPO iteration", iteration, |r| r.mean_episode_length),
             ("mean episode length (policy steps)", "samples (millions)", |r| r.env_steps / 1e6, |r| r.mean_episode_length),
@@ -202,6 +207,7 @@ impl ScalarLog {
             ("track_goal_velocity per episode", "PPO iteration", iteration, |r| r.track_goal_velocity),
             ("env steps / s", "PPO iteration", iteration, |r| r.env_steps_per_s),
             ("velocity curriculum: commanded-speed cap (m/s)", "PPO iteration", iteration, |r| r.curriculum_v_max),
+            ("flat-ground mean episode length (policy steps)", "PPO iteration", iteration, |r| r.flat_mean_episode_length),
             ("share of episodes ending in a fall", "PPO iteration", iteration, |r| r.fall_share),
             ("share of obstacle-layout episodes ending in a fall", "PPO iteration", iteration, |r| r.obstacle_fall_share),
         ];

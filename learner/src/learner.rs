@@ -498,9 +498,10 @@ pub fn run_learner(
     let started = Instant::now();
     let mut rewards: Vec<f32> = vec![];
     let mut lengths: Vec<f32> = vec![];
+    let mut flat_lengths: Vec<f32> = vec![];
     let mut tracking: Vec<f32> = vec![];
-    // All episodes, and those on obstacle layouts.
-    let (mut ends, mut obstacle_ends) = (EpisodeEnds::default(), EpisodeEnds::default());
+    // All episodes, those on obstacle layouts, those on flat ground.
+    let (mut ends, mut obstacle_ends, mut flat_ends) = (EpisodeEnds::default(), EpisodeEnds::default(), EpisodeEnds::default());
     let mut pending: Vec<TrajectoryChunk> = vec![];
     let mut env_steps_window = 0u64;
     let mut window_start = Instant::now();
@@ -532,7 +533,10 @@ pub fn run_learner(
                     rewards.push(e.total_reward);
                     lengths.push(e.length_steps as f32);
                     ends.count(e.end);
-                    if e.family != lpnav_proto::layout::LayoutFamily::Flat {
+                    if e.family == lpnav_proto::layout::LayoutFamily::Flat {
+                        flat_ends.count(e.end);
+                        flat_lengths.push(e.length_steps as f32);
+                    } else {
                         obstacle_ends.count(e.end);
                     }
                     if let Some((_, v)) = e.reward_terms.iter().find(|(n, _)| n == "track_goal_velocity") {
@@ -688,6 +692,8 @@ pub fn run_learner(
             obstacle_fall_share: obstacle_ends.share(obstacle_ends.falls),
             obstacle_collision_share: obstacle_ends.share(obstacle_ends.collisions),
             obstacle_goal_share: obstacle_ends.share(obstacle_ends.goals),
+            flat_mean_episode_length: mean(&flat_lengths),
+            flat_fall_share: flat_ends.share(flat_ends.falls),
         })
         .map_err(io(&dir.scalars()))?;
         bar.set_position(ppo.version());
@@ -702,8 +708,9 @@ pub fn run_learner(
         ));
         rewards.clear();
         lengths.clear();
+        flat_lengths.clear();
         tracking.clear();
-        (ends, obstacle_ends) = (EpisodeEnds::default(), EpisodeEnds::default());
+        (ends, obstacle_ends, flat_ends) = (EpisodeEnds::default(), EpisodeEnds::default(), EpisodeEnds::default());
         env_steps_window = 0;
         window_start = Instant::now();
         if cfg.plot_every > 0 && ppo.version() % cfg.plot_every == 0 {

@@ -219,7 +219,10 @@ pub struct Runtime<R: Robot> {
     /// Ray directions of the configured mounts, for the ground ranges.
     ray_geometry: lpnav_nav::raygrid::RayGeometry,
     last_action: Vec<f32>,
-    walk_time_s: f32,
+    /// The backbone's gait clock, s: it runs whenever the backbone does
+    /// (standing too), as the training env's runs from the episode start;
+    /// a clock frozen while standing is a phase the backbone never saw.
+    gait_clock_s: f32,
     mode: Mode,
     stats: LoopStats,
     last_start: Option<Instant>,
@@ -272,7 +275,7 @@ impl<R: Robot> Runtime<R> {
             planner: None,
             filter,
             io,
-            walk_time_s: 0.0,
+            gait_clock_s: 0.0,
             mode: Mode::NoGoal,
             last_start: None,
             counters: RuntimeCounters::default(),
@@ -306,6 +309,10 @@ impl<R: Robot> Runtime<R> {
     /// the future, non-finite, speed clamped).
     pub fn goal_refusals(&self) -> (u64, u64, u64, u64) {
         (self.goal.out_of_order, self.goal.from_the_future, self.goal.non_finite, self.goal.speed_clamped)
+    }
+    /// The gait clock the backbone sees, s (steps it ran x the control period).
+    pub fn gait_clock_s(&self) -> f32 {
+        self.gait_clock_s
     }
     pub fn backbone_version(&self) -> u64 {
         self.backbone_version
@@ -500,7 +507,7 @@ impl<R: Robot> Runtime<R> {
                 q0: &self.joints.q0,
                 joint_vel: &s.joint_vel,
                 last_action: &self.last_action,
-                gait_phase: 2.0 * std::f32::consts::PI * self.walk_time_s / self.cfg.gait_period_s,
+                gait_phase: 2.0 * std::f32::consts::PI * self.gait_clock_s / self.cfg.gait_period_s,
                 rays: &self.rays,
             };
             obs::check_backbone_inputs(&inputs, self.obs.len()).map_err(|e| DeployError::Inference(e.to_string()))?;
@@ -554,8 +561,8 @@ impl<R: Robot> Runtime<R> {
         }
         self.stats.record(start.elapsed().as_secs_f32() * 1e6, period_us);
         self.counters.steps += 1;
-        if matches!(self.mode, Mode::Walk) {
-            self.walk_time_s += self.cfg.control_dt() as f32;
+        if !matches!(self.mode, Mode::Damping { .. }) {
+            self.gait_clock_s += self.cfg.control_dt() as f32;
         }
         Ok(telemetry)
     }

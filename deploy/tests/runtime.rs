@@ -81,6 +81,9 @@ fn a_stale_goal_stream_stops_the_robot() {
     let t = rt.step().expect("step");
     assert_eq!(*rt.mode(), Mode::NoGoal, "no goal yet: standing");
     assert_eq!(t.cmd_filtered.speed, 0.0);
+    // Standing, the gait clock runs as in training (which never stops it).
+    let dt = DeployConfig::default().control_dt() as f32;
+    assert!((rt.gait_clock_s() - dt).abs() < 1e-6, "one step standing: clock {} s", rt.gait_clock_s());
 
     // Stream a goal at 20 Hz for 1 s while stepping at 50 Hz.
     let started = Instant::now();
@@ -117,6 +120,8 @@ fn a_stale_goal_stream_stops_the_robot() {
     assert!(stopped_after.as_secs_f64() < timeout + 0.15, "stopped {stopped_after:?} after the last goal (timeout {timeout} s)");
     assert!(stopped_after.as_secs_f64() > timeout - 0.1, "not before the timeout: {stopped_after:?}");
     assert!(rt.counters().stale_steps >= 1 && rt.counters().goals_received >= 10);
+    let steps = rt.counters().steps as f32;
+    assert!((rt.gait_clock_s() - steps * dt).abs() < 1e-3, "the clock ran every step, walking or standing");
     drop(rt);
     let _ = operator.close();
     let _ = robot_bus.close();

@@ -41,6 +41,9 @@ pub struct Contact {
     pub normal: [f64; 3],
     /// Contact frame, row-major: normal, then two tangents.
     pub frame: [f64; 9],
+    /// The friction MuJoCo applies (tangent 1, tangent 2, spin, roll 1,
+    /// roll 2): a contact pair's own, else the geoms' combined.
+    pub friction: [f64; 5],
     index: usize,
 }
 
@@ -249,6 +252,7 @@ impl Data {
             pos: c.pos,
             normal: [c.frame[0], c.frame[1], c.frame[2]],
             frame: c.frame,
+            friction: c.friction,
             index,
         })
     }

@@ -276,6 +276,14 @@ impl Model {
         geom_rgba, geom_rgba_mut, geom_rgba, ngeom, 4, f32);
     model_array!(/// Friction (sliding, torsional, rolling), 3 per geom.
         geom_friction, geom_friction_mut, geom_friction, ngeom, 3, f64);
+    model_array!(/// First geom of each explicit contact pair (`<contact><pair>`).
+        pair_geom1, pair_geom1, npair, 1, i32);
+    model_array!(/// Second geom of each explicit contact pair.
+        pair_geom2, pair_geom2, npair, 1, i32);
+    model_array!(/// Friction of each explicit contact pair (tangent 1, tangent 2,
+        /// spin, roll 1, roll 2), 5 per pair: a pair's contact takes these,
+        /// not its geoms' `geom_friction`.
+        pair_friction, pair_friction_mut, pair_friction, npair, 5, f64);
     model_array!(/// Address of each joint's first qpos entry.
         jnt_qposadr, jnt_qposadr, njnt, 1, i32);
     model_array!(/// Address of each joint's first dof.

@@ -5,8 +5,9 @@
 //! Why: a backbone trained on one exact model learns that model. The
 //! menagerie's mesh G1 differs from the training model in exactly these
 //! places (armature 0.01 on every joint against 0.0036-0.025, frictionloss
-//! 0.3 against 0.1, four 5 mm foot spheres of friction 0.6 against a foot
-//! box of friction 1), and a real G1 differs again. mjlab and Isaac Lab
+//! 0.3 against 0.1, four 5 mm foot spheres of friction 0.6 against three
+//! foot capsules whose floor contact pairs say friction 1), and a real G1
+//! differs again. mjlab and Isaac Lab
 //! randomise the same quantities for their G1 velocity tasks.
 //!
 //! Every term is off by default (the paper's setting); a config turns each
@@ -33,7 +34,9 @@ pub struct DomainRandomization {
     /// Each joint starts up to this far (uniform) off the nominal pose, rad.
     pub reset_joint_noise_rad: f64,
     /// Scale of the sliding friction of the floor and every robot collider,
-    /// one draw per episode. MuJoCo takes the larger of two geoms' friction
+    /// and of every explicit floor contact pair (the training model's feet
+    /// meet the floor only through those), one draw per episode. Outside
+    /// pairs MuJoCo takes the larger of two geoms' friction
     /// (or the higher-priority geom's), so both sides scale together.
     pub friction_scale: [f64; 2],
     /// Dry friction of each actuated joint, N m, drawn per joint and
@@ -123,6 +126,12 @@ pub struct Randomizer {
     /// Geoms whose friction scales: the floor and the robot's colliders.
     friction_geoms: Vec<usize>,
     friction: Vec<f64>,
+    /// Explicit contact pairs with the floor (the training model's feet
+    /// touch the floor only through these) and their two sliding
+    /// frictions: a pair's contact takes the pair's friction, not its
+    /// geoms', so scaling geoms alone never reached the feet.
+    floor_pairs: Vec<usize>,
+    floor_pair_friction: Vec<[f64; 2]>,
     /// dof of each actuated joint.
     dofs: Vec<usize>,
     frictionloss: Vec<f64>,
@@ -163,11 +172,18 @@ impl Randomizer {
         let mut friction_geoms = g1.collider_geoms.clone();
         friction_geoms.extend(model.id(ObjType::Geom, "floor"));
         let friction = friction_geoms.iter().map(|&g| model.geom_friction()[3 * g]).collect();
+        let floor = model.id(ObjType::Geom, "floor").map(|g| g as i32);
+        let floor_pairs: Vec<usize> = (0..model.pair_geom1().len())
+            .filter(|&p| floor.is_some() && (Some(model.pair_geom1()[p]) == floor || Some(model.pair_geom2()[p]) == floor))
+            .collect();
+        let floor_pair_friction = floor_pairs.iter().map(|&p| [model.pair_friction()[5 * p], model.pair_friction()[5 * p + 1]]).collect();
         let dofs = g1.dof_adr.clone();
         Self {
             cfg: cfg.clone(),
             friction,
             friction_geoms,
+            floor_pairs,
+            floor_pair_friction,
             frictionloss: dofs.iter().map(|&d| model.dof_frictionloss()[d]).collect(),
             armature: dofs.iter().map(|&d| model.dof_armature()[d]).collect(),
             dofs,
@@ -188,6 +204,11 @@ impl Randomizer {
         let scale = draw(rng, c.friction_scale);
         for (&g, &f) in self.friction_geoms.iter().zip(&self.friction) {
             model.geom_friction_mut()[3 * g] = f * scale;
+        }
+        for (&p, f) in self.floor_pairs.iter().zip(&self.floor_pair_friction) {
+            let pair = &mut model.pair_friction_mut()[5 * p..5 * p + 2];
+            pair[0] = f[0] * scale;
+            pair[1] = f[1] * scale;
         }
         for (i, &d) in self.dofs.iter().enumerate() {
             model.dof_frictionloss_mut()[d] =

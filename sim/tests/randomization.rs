@@ -62,6 +62,36 @@ fn each_term_moves_its_model_values_inside_its_range_and_redraws_per_episode() {
             let kd = -model.actuator_biasprm()[10 * a + 2] / g1.kd[a];
             assert!((s - kd).abs() < 1e-9, "actuator {a}: kp and kd scale together ({s} vs {kd})");
         }
+        // The feet meet the floor through explicit contact pairs, whose
+        // friction overrides the geoms': the same draw must reach them.
+        let mut floor_pairs = 0;
+        for p in 0..model.pair_geom1().len() {
+            if [model.pair_geom1()[p], model.pair_geom2()[p]].contains(&(floor as i32)) {
+                floor_pairs += 1;
+                for k in 0..2 {
+                    let s = model.pair_friction()[5 * p + k] / nominal.pair_friction()[5 * p + k];
+                    assert!((s - scale).abs() < 1e-12, "floor pair {p} tangent {k} scaled {s}, the floor {scale}");
+                }
+                assert_eq!(model.pair_friction()[5 * p + 2..5 * p + 5], nominal.pair_friction()[5 * p + 2..5 * p + 5]);
+            }
+        }
+        assert!(floor_pairs >= 6, "the training model's three foot capsules a side touch the floor by pairs: {floor_pairs}");
+        // And MuJoCo applies it: the standing robot's foot contacts carry it.
+        let mut standing = Data::new(&model);
+        g1.reset_pose(&model, &mut standing, 0.0, 0.0, 0.0);
+        for _ in 0..100 {
+            standing.step(&model);
+        }
+        let feet: Vec<f64> = standing
+            .contacts()
+            .filter(|c| c.geom1 == floor || c.geom2 == floor)
+            .filter(|c| [c.geom1, c.geom2].iter().any(|&g| model.name(ObjType::Geom, g).is_some_and(|n| n.contains("foot"))))
+            .map(|c| c.friction[0])
+            .collect();
+        assert!(!feet.is_empty(), "the standing G1 touches the floor with its feet");
+        for f in &feet {
+            assert!((f - scale * nominal.pair_friction()[0]).abs() < 1e-9, "foot contact friction {f}, drawn scale {scale}");
+        }
         // The pelvis (free joint) dofs are not actuated joints: untouched.
         assert_eq!(&model.dof_armature()[..6], &nominal.dof_armature()[..6]);
     }
@@ -104,6 +134,7 @@ fn without_randomisation_nothing_changes_and_nothing_is_drawn() {
         data.step(&model);
     }
     assert_eq!(model.geom_friction(), nominal.geom_friction());
+    assert_eq!(model.pair_friction(), nominal.pair_friction());
     assert_eq!(model.dof_armature(), nominal.dof_armature());
     assert_eq!(model.dof_frictionloss(), nominal.dof_frictionloss());
     assert_eq!(model.body_mass(), nominal.body_mass());

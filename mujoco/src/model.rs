@@ -284,6 +284,9 @@ impl Model {
         /// spin, roll 1, roll 2), 5 per pair: a pair's contact takes these,
         /// not its geoms' `geom_friction`.
         pair_friction, pair_friction_mut, pair_friction, npair, 5, f64);
+    model_array!(/// Contact softness of each explicit pair (time constant s, damping
+        /// ratio), 2 per pair.
+        pair_solref, pair_solref_mut, pair_solref, npair, 2, f64);
     model_array!(/// Address of each joint's first qpos entry.
         jnt_qposadr, jnt_qposadr, njnt, 1, i32);
     model_array!(/// Address of each joint's first dof.

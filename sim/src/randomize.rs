@@ -39,6 +39,12 @@ pub struct DomainRandomization {
     /// pairs MuJoCo takes the larger of two geoms' friction
     /// (or the higher-priority geom's), so both sides scale together.
     pub friction_scale: [f64; 2],
+    /// Time constant of the floor's contact pairs, s, one draw per episode
+    /// (`[0, 0]` keeps the model's own): how soft the ground is. The
+    /// training model's pairs say 0.008 (MuJoCo holds it at 2 physics steps,
+    /// 0.01 s at 200 Hz), the mesh G1's default contacts 0.02: a backbone
+    /// that knew only the stiff floor walked 25-35% slower on the soft one.
+    pub floor_contact_timeconst_s: [f64; 2],
     /// Dry friction of each actuated joint, N m, drawn per joint and
     /// episode; `[0, 0]` keeps the model's own (training model 0.1, mesh 0.3).
     pub joint_frictionloss_nm: [f64; 2],
@@ -62,6 +68,7 @@ impl Default for DomainRandomization {
         Self {
             reset_joint_noise_rad: 0.0,
             friction_scale: [1.0, 1.0],
+            floor_contact_timeconst_s: [0.0, 0.0],
             joint_frictionloss_nm: [0.0, 0.0],
             armature_scale: [1.0, 1.0],
             torso_mass_add_kg: [0.0, 0.0],
@@ -97,6 +104,13 @@ impl DomainRandomization {
         };
         amplitude("reset_joint_noise_rad", self.reset_joint_noise_rad)?;
         scale("friction_scale", self.friction_scale)?;
+        range("floor_contact_timeconst_s", self.floor_contact_timeconst_s, 0.0)?;
+        if self.floor_contact_timeconst_s[1] > 0.0 && self.floor_contact_timeconst_s[0] <= 0.0 {
+            return Err(format!(
+                "{prefix}.floor_contact_timeconst_s = [{}, {}]: a contact time constant must stay above 0 ([0, 0] keeps the model's)",
+                self.floor_contact_timeconst_s[0], self.floor_contact_timeconst_s[1]
+            ));
+        }
         range("joint_frictionloss_nm", self.joint_frictionloss_nm, 0.0)?;
         scale("armature_scale", self.armature_scale)?;
         range("torso_mass_add_kg", self.torso_mass_add_kg, f64::NEG_INFINITY)?;
@@ -132,6 +146,7 @@ pub struct Randomizer {
     /// geoms', so scaling geoms alone never reached the feet.
     floor_pairs: Vec<usize>,
     floor_pair_friction: Vec<[f64; 2]>,
+    floor_pair_timeconst: Vec<f64>,
     /// dof of each actuated joint.
     dofs: Vec<usize>,
     frictionloss: Vec<f64>,
@@ -177,6 +192,7 @@ impl Randomizer {
             .filter(|&p| floor.is_some() && (Some(model.pair_geom1()[p]) == floor || Some(model.pair_geom2()[p]) == floor))
             .collect();
         let floor_pair_friction = floor_pairs.iter().map(|&p| [model.pair_friction()[5 * p], model.pair_friction()[5 * p + 1]]).collect();
+        let floor_pair_timeconst = floor_pairs.iter().map(|&p| model.pair_solref()[2 * p]).collect();
         let dofs = g1.dof_adr.clone();
         Self {
             cfg: cfg.clone(),
@@ -184,6 +200,7 @@ impl Randomizer {
             friction_geoms,
             floor_pairs,
             floor_pair_friction,
+            floor_pair_timeconst,
             frictionloss: dofs.iter().map(|&d| model.dof_frictionloss()[d]).collect(),
             armature: dofs.iter().map(|&d| model.dof_armature()[d]).collect(),
             dofs,
@@ -209,6 +226,10 @@ impl Randomizer {
             let pair = &mut model.pair_friction_mut()[5 * p..5 * p + 2];
             pair[0] = f[0] * scale;
             pair[1] = f[1] * scale;
+        }
+        let timeconst = (c.floor_contact_timeconst_s[1] > 0.0).then(|| draw(rng, c.floor_contact_timeconst_s));
+        for (&p, &nominal) in self.floor_pairs.iter().zip(&self.floor_pair_timeconst) {
+            model.pair_solref_mut()[2 * p] = timeconst.unwrap_or(nominal);
         }
         for (i, &d) in self.dofs.iter().enumerate() {
             model.dof_frictionloss_mut()[d] =

@@ -20,6 +20,7 @@ fn every_term() -> DomainRandomization {
     DomainRandomization {
         reset_joint_noise_rad: 0.05,
         friction_scale: [0.4, 1.2],
+        floor_contact_timeconst_s: [0.01, 0.03],
         joint_frictionloss_nm: [0.05, 0.4],
         armature_scale: [0.5, 2.0],
         torso_mass_add_kg: [-1.0, 3.0],
@@ -73,6 +74,10 @@ fn each_term_moves_its_model_values_inside_its_range_and_redraws_per_episode() {
                     assert!((s - scale).abs() < 1e-12, "floor pair {p} tangent {k} scaled {s}, the floor {scale}");
                 }
                 assert_eq!(model.pair_friction()[5 * p + 2..5 * p + 5], nominal.pair_friction()[5 * p + 2..5 * p + 5]);
+                let timeconst = model.pair_solref()[2 * p];
+                assert!((0.01..=0.03).contains(&timeconst), "floor pair {p} time constant {timeconst}");
+                assert_eq!(timeconst, model.pair_solref()[0], "one ground softness per episode");
+                assert_eq!(model.pair_solref()[2 * p + 1], nominal.pair_solref()[2 * p + 1], "damping ratio kept");
             }
         }
         assert!(floor_pairs >= 6, "the training model's three foot capsules a side touch the floor by pairs: {floor_pairs}");
@@ -135,6 +140,7 @@ fn without_randomisation_nothing_changes_and_nothing_is_drawn() {
     }
     assert_eq!(model.geom_friction(), nominal.geom_friction());
     assert_eq!(model.pair_friction(), nominal.pair_friction());
+    assert_eq!(model.pair_solref(), nominal.pair_solref());
     assert_eq!(model.dof_armature(), nominal.dof_armature());
     assert_eq!(model.dof_frictionloss(), nominal.dof_frictionloss());
     assert_eq!(model.body_mass(), nominal.body_mass());
@@ -144,10 +150,11 @@ fn without_randomisation_nothing_changes_and_nothing_is_drawn() {
 
 #[test]
 fn bad_ranges_are_refused_by_name() {
-    let cases: [(&str, DomainRandomization); 6] = [
+    let cases: [(&str, DomainRandomization); 7] = [
         ("friction_scale", DomainRandomization { friction_scale: [1.2, 0.4], ..Default::default() }),
         ("armature_scale", DomainRandomization { armature_scale: [f64::NAN, 1.0], ..Default::default() }),
         ("joint_frictionloss_nm", DomainRandomization { joint_frictionloss_nm: [-0.1, 0.2], ..Default::default() }),
+        ("floor_contact_timeconst_s", DomainRandomization { floor_contact_timeconst_s: [0.0, 0.02], ..Default::default() }),
         ("reset_joint_noise_rad", DomainRandomization { reset_joint_noise_rad: -0.01, ..Default::default() }),
         ("push_interval_s", DomainRandomization { push_speed_mps: 0.5, push_interval_s: [0.0, 1.0], ..Default::default() }),
         ("pd_gain_scale", DomainRandomization { pd_gain_scale: [0.0, 1.0], ..Default::default() }),
@@ -157,4 +164,27 @@ fn bad_ranges_are_refused_by_name() {
         assert!(err.contains(field), "{field}: {err}");
         assert!(err.contains("env.randomization"), "{err}");
     }
+}
+
+/// The drawn ground softness is physics, not a number in a table: the
+/// standing G1 sinks deeper into a floor of time constant 0.03 s than into
+/// one of 0.01 s.
+#[test]
+fn a_softer_floor_draw_lets_the_standing_robot_sink_deeper() {
+    let sink = |timeconst: f64| -> f64 {
+        let (mut model, g1) = g1_model();
+        let cfg = DomainRandomization { floor_contact_timeconst_s: [timeconst, timeconst], ..DomainRandomization::default() };
+        Randomizer::new(&model, &g1, &cfg).randomize_model(&mut model, &mut seeded_rng(1));
+        let floor = model.id(ObjType::Geom, "floor").unwrap();
+        let mut data = Data::new(&model);
+        g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
+        for _ in 0..200 {
+            data.step(&model);
+        }
+        let depths: Vec<f64> = data.contacts().filter(|c| c.geom1 == floor || c.geom2 == floor).map(|c| -c.dist).collect();
+        assert!(!depths.is_empty(), "standing on the floor");
+        depths.iter().sum::<f64>() / depths.len() as f64
+    };
+    let (stiff, soft) = (sink(0.01), sink(0.03));
+    assert!(soft > 2.0 * stiff, "mean penetration {soft:.5} m at 0.03 s against {stiff:.5} m at 0.01 s");
 }

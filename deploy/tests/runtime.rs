@@ -85,11 +85,11 @@ fn a_stale_goal_stream_stops_the_robot() {
     let dt = DeployConfig::default().control_dt() as f32;
     assert!((rt.gait_clock_s() - dt).abs() < 1e-6, "one step standing: clock {} s", rt.gait_clock_s());
 
-    // Stream a goal at 20 Hz for 1 s while stepping at 50 Hz.
-    let started = Instant::now();
+    // Stream a goal every third step of 50 (~17 Hz for ~1 s at 50 Hz):
+    // counted in steps, not wall time, so that a loaded machine runs the
+    // same exchange, only slower.
     let mut walked = 0;
-    let mut k = 0u64;
-    while started.elapsed() < Duration::from_secs(1) {
+    for k in 0..50u64 {
         if k % 3 == 0 {
             publisher.send(&NavGoal { goal_body: [5.0, 0.0], speed: 0.8, stamp_ns: k + 1 }).expect("send");
         }
@@ -99,7 +99,6 @@ fn a_stale_goal_stream_stops_the_robot() {
             walked += 1;
             assert!((t.cmd_goal.speed - 0.8).abs() < 1e-6);
         }
-        k += 1;
         std::thread::sleep(Duration::from_millis(20));
     }
     assert!(walked > 20, "walked while the goal streamed ({walked} steps)");

@@ -25,7 +25,10 @@ pub struct WatchArgs {
     /// Key expression to watch.
     #[arg(long, default_value_t = lpnav_proto::keys::telemetry_everywhere())]
     pub key: String,
-    /// Print one JSON object per message (header + telemetry) instead of the view.
+    /// Print one JSON object per message (header + telemetry, or the body of
+    /// episode stats, goals, hellos and curriculum updates as `message`;
+    /// trajectory, demo and weights messages with their header only)
+    /// instead of the view.
     #[arg(long)]
     pub json: bool,
     /// Stop after this many seconds.

@@ -149,8 +149,16 @@ impl WatchState {
     }
 }
 
-/// One JSON line for a message (serde of the header and of the Telemetry).
-pub fn json_line(key: &str, kind: MessageKind, header: &Header, telemetry: Option<&Telemetry>, received_ns: u64) -> String {
+/// One JSON line for a message: the header, and the Telemetry or another
+/// small kind's body (`message`, from [`small_body_json`]) when given.
+pub fn json_line(
+    key: &str,
+    kind: MessageKind,
+    header: &Header,
+    telemetry: Option<&Telemetry>,
+    message: Option<serde_json::Value>,
+    received_ns: u64,
+) -> String {
     let latency_ms = received_ns.saturating_sub(header.timestamp_ns) as f64 / 1e6;
     let mut value = serde_json::json!({
         "key": key,
@@ -159,10 +167,36 @@ pub fn json_line(key: &str, kind: MessageKind, header: &Header, telemetry: Optio
         "latency_ms": latency_ms,
         "header": header,
     });
-    if let (Some(t), Some(obj)) = (telemetry, value.as_object_mut()) {
-        obj.insert("telemetry".into(), serde_json::to_value(t).unwrap_or(serde_json::Value::Null));
+    if let Some(obj) = value.as_object_mut() {
+        if let Some(t) = telemetry {
+            obj.insert("telemetry".into(), serde_json::to_value(t).unwrap_or(serde_json::Value::Null));
+        }
+        if let Some(m) = message {
+            obj.insert("message".into(), m);
+        }
     }
     value.to_string()
+}
+
+/// The body of a small message kind as JSON (episode stats, actor hellos,
+/// goals, curriculum updates), for `--json` subscribers such as a script
+/// tallying how episodes end. Telemetry has its own field; the bulk kinds
+/// (trajectory and demo chunks, weights: megabytes of floats) carry their
+/// header only. None also for a body that does not decode (already counted
+/// by [`WatchState::ingest`]'s peek, or left to the typed consumers).
+pub fn small_body_json(kind: MessageKind, payload: &[u8]) -> Option<serde_json::Value> {
+    use lpnav_proto::envelope::AnyMessage;
+    if !matches!(kind, MessageKind::EpisodeStats | MessageKind::ActorHello | MessageKind::NavGoal | MessageKind::Curriculum) {
+        return None;
+    }
+    let value = match envelope::decode_any(payload).ok()?.message {
+        AnyMessage::EpisodeStats(m) => serde_json::to_value(m),
+        AnyMessage::ActorHello(m) => serde_json::to_value(m),
+        AnyMessage::NavGoal(m) => serde_json::to_value(m),
+        AnyMessage::Curriculum(m) => serde_json::to_value(m),
+        _ => return None,
+    };
+    value.ok()
 }
 
 /// Shade for a normalised return: near is dark, no return is blank.
@@ -323,7 +357,8 @@ pub fn watch(bus: &Bus, options: &WatchOptions, stop: &AtomicBool, out: &mut dyn
         if let Some(sample) = subscriber.recv_timeout(Duration::from_millis(50))? {
             if let Some((kind, header, telemetry)) = state.ingest(&sample) {
                 if options.json {
-                    let line = json_line(&sample.key, kind, &header, telemetry.as_deref(), sample.received_ns);
+                    let body = small_body_json(kind, &sample.payload);
+                    let line = json_line(&sample.key, kind, &header, telemetry.as_deref(), body, sample.received_ns);
                     match writeln!(out, "{line}") {
                         Ok(()) => {}
                         // The reader went away (`| head`): a normal end.
@@ -413,12 +448,28 @@ mod tests {
     fn json_line_carries_header_and_body() {
         let t = demo_telemetry(0, 3, &RayTable::builtin());
         let header = Header::new("demo", "s0", 3);
-        let line = json_line("k", MessageKind::Telemetry, &header, Some(&t), header.timestamp_ns);
+        let line = json_line("k", MessageKind::Telemetry, &header, Some(&t), None, header.timestamp_ns);
         let v: serde_json::Value = serde_json::from_str(&line).unwrap();
         assert_eq!(v["header"]["seq"], 3);
         assert_eq!(v["kind"], "telemetry");
         assert_eq!(v["telemetry"]["step"], 3);
         assert_eq!(v["telemetry"]["rays"].as_array().map(|a| a.len()), Some(192));
+    }
+
+    #[test]
+    fn small_kinds_carry_their_body_and_bulk_kinds_do_not() {
+        use lpnav_proto::messages::NavGoal;
+        let header = Header::new("demo", "op", 1);
+        let goal = NavGoal { goal_body: [6.0, 0.5], speed: 0.8, stamp_ns: 5 };
+        let bytes = envelope::encode(&header, &goal).unwrap();
+        let v = small_body_json(MessageKind::NavGoal, &bytes).expect("a goal's body");
+        assert_eq!(v["goal_body"][0], 6.0);
+        assert_eq!(v["speed"].as_f64().map(|s| (s - 0.8).abs() < 1e-6), Some(true));
+        assert!(small_body_json(MessageKind::Weights, &bytes).is_none(), "bulk kinds: header only");
+        let line = json_line("lpnav/demo/goal", MessageKind::NavGoal, &header, None, Some(v), header.timestamp_ns);
+        let parsed: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(parsed["message"]["goal_body"][1], 0.5);
+        assert!(small_body_json(MessageKind::NavGoal, &bytes[..bytes.len() - 1]).is_none(), "a truncated body is skipped");
     }
 
     #[test]

@@ -133,6 +133,14 @@ impl DomainRandomization {
     }
 }
 
+/// A floor contact pair and its nominal sliding friction and time constant.
+#[derive(Debug, Clone)]
+struct FloorPair {
+    id: usize,
+    friction: [f64; 2],
+    timeconst: f64,
+}
+
 /// The model's own values, restored before each episode's draw.
 #[derive(Debug, Clone)]
 pub struct Randomizer {
@@ -141,12 +149,10 @@ pub struct Randomizer {
     friction_geoms: Vec<usize>,
     friction: Vec<f64>,
     /// Explicit contact pairs with the floor (the training model's feet
-    /// touch the floor only through these) and their two sliding
-    /// frictions: a pair's contact takes the pair's friction, not its
-    /// geoms', so scaling geoms alone never reached the feet.
-    floor_pairs: Vec<usize>,
-    floor_pair_friction: Vec<[f64; 2]>,
-    floor_pair_timeconst: Vec<f64>,
+    /// touch the floor only through these): a pair's contact takes the
+    /// pair's friction, not its geoms', so scaling geoms alone never
+    /// reached the feet.
+    floor_pairs: Vec<FloorPair>,
     /// dof of each actuated joint.
     dofs: Vec<usize>,
     frictionloss: Vec<f64>,
@@ -188,19 +194,20 @@ impl Randomizer {
         friction_geoms.extend(model.id(ObjType::Geom, "floor"));
         let friction = friction_geoms.iter().map(|&g| model.geom_friction()[3 * g]).collect();
         let floor = model.id(ObjType::Geom, "floor").map(|g| g as i32);
-        let floor_pairs: Vec<usize> = (0..model.pair_geom1().len())
-            .filter(|&p| floor.is_some() && (Some(model.pair_geom1()[p]) == floor || Some(model.pair_geom2()[p]) == floor))
+        let floor_pairs = (0..model.pair_geom1().len())
+            .filter(|&p| floor.is_some_and(|f| model.pair_geom1()[p] == f || model.pair_geom2()[p] == f))
+            .map(|id| FloorPair {
+                id,
+                friction: [model.pair_friction()[5 * id], model.pair_friction()[5 * id + 1]],
+                timeconst: model.pair_solref()[2 * id],
+            })
             .collect();
-        let floor_pair_friction = floor_pairs.iter().map(|&p| [model.pair_friction()[5 * p], model.pair_friction()[5 * p + 1]]).collect();
-        let floor_pair_timeconst = floor_pairs.iter().map(|&p| model.pair_solref()[2 * p]).collect();
         let dofs = g1.dof_adr.clone();
         Self {
             cfg: cfg.clone(),
             friction,
             friction_geoms,
             floor_pairs,
-            floor_pair_friction,
-            floor_pair_timeconst,
             frictionloss: dofs.iter().map(|&d| model.dof_frictionloss()[d]).collect(),
             armature: dofs.iter().map(|&d| model.dof_armature()[d]).collect(),
             dofs,
@@ -222,14 +229,12 @@ impl Randomizer {
         for (&g, &f) in self.friction_geoms.iter().zip(&self.friction) {
             model.geom_friction_mut()[3 * g] = f * scale;
         }
-        for (&p, f) in self.floor_pairs.iter().zip(&self.floor_pair_friction) {
-            let pair = &mut model.pair_friction_mut()[5 * p..5 * p + 2];
-            pair[0] = f[0] * scale;
-            pair[1] = f[1] * scale;
-        }
         let timeconst = (c.floor_contact_timeconst_s[1] > 0.0).then(|| draw(rng, c.floor_contact_timeconst_s));
-        for (&p, &nominal) in self.floor_pairs.iter().zip(&self.floor_pair_timeconst) {
-            model.pair_solref_mut()[2 * p] = timeconst.unwrap_or(nominal);
+        for pair in &self.floor_pairs {
+            let p = pair.id;
+            model.pair_friction_mut()[5 * p] = pair.friction[0] * scale;
+            model.pair_friction_mut()[5 * p + 1] = pair.friction[1] * scale;
+            model.pair_solref_mut()[2 * p] = timeconst.unwrap_or(pair.timeconst);
         }
         for (i, &d) in self.dofs.iter().enumerate() {
             model.dof_frictionloss_mut()[d] =

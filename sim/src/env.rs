@@ -374,8 +374,10 @@ impl G1Env {
         let sp = self.layout.spawn;
         self.randomizer.randomize_model(&mut self.model, &mut self.rng);
         self.g1.reset_pose(&self.model, &mut self.data, sp.x as f64, sp.y as f64, sp.yaw as f64);
-        self.randomizer.randomize_start(&self.model, &mut self.data, &self.g1, &mut self.rng);
+        // The obstacles stand before the start is perturbed: a settled start
+        // stands among them.
         self.pool.apply(&mut self.model, &mut self.data, &self.layout)?;
+        self.randomizer.randomize_start(&mut self.model, &mut self.data, &self.g1, &mut self.rng);
         self.data.forward(&self.model);
         RobotState::read(&self.model, &self.data, &self.g1, &mut self.state);
         self.last_action.fill(0.0);

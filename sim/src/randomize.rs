@@ -61,6 +61,24 @@ pub struct DomainRandomization {
     /// Largest planar velocity change of a push, m/s, each axis uniform in
     /// +-this; 0 = no pushes.
     pub push_speed_mps: f64,
+    /// Share of episodes whose feet meet the floor through the mesh G1's
+    /// four 5 mm corner spheres instead of the training model's three
+    /// capsules (one draw per episode; the other shape is parked). On the
+    /// training model the corner feet alone cost a capsule-trained backbone
+    /// ~16% of its walking speed.
+    pub point_feet_share: f64,
+    /// Share of episodes that start from a settled stance: stiff servos
+    /// (`settled_start_hold_kp_kd`, the gantry of a robot on its stand) hold
+    /// the start pose for `settled_start_s`, then the episode's own gains
+    /// and the policy take over from a robot at rest on both feet, instead
+    /// of from the drop onto the floor. A backbone that only knew the drop
+    /// fell after a gantry release.
+    pub settled_start_share: f64,
+    /// How long a settled start holds the pose, s, drawn per episode.
+    pub settled_start_s: [f64; 2],
+    /// The hold's joint stiffness (N m/rad) and damping (N m s/rad), every
+    /// joint alike: the policy's own gains cannot hold the G1 up.
+    pub settled_start_hold_kp_kd: [f64; 2],
 }
 
 impl Default for DomainRandomization {
@@ -75,6 +93,10 @@ impl Default for DomainRandomization {
             pd_gain_scale: [1.0, 1.0],
             push_interval_s: [4.0, 8.0],
             push_speed_mps: 0.0,
+            point_feet_share: 0.0,
+            settled_start_share: 0.0,
+            settled_start_s: [1.0, 1.0],
+            settled_start_hold_kp_kd: [500.0, 10.0],
         }
     }
 }
@@ -115,6 +137,21 @@ impl DomainRandomization {
         scale("armature_scale", self.armature_scale)?;
         range("torso_mass_add_kg", self.torso_mass_add_kg, f64::NEG_INFINITY)?;
         scale("pd_gain_scale", self.pd_gain_scale)?;
+        let share = |name: &str, v: f64| -> Result<(), String> {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{prefix}.{name} = {v} must be a share in [0, 1]"));
+            }
+            Ok(())
+        };
+        share("point_feet_share", self.point_feet_share)?;
+        share("settled_start_share", self.settled_start_share)?;
+        if self.settled_start_share > 0.0 {
+            range("settled_start_s", self.settled_start_s, 0.0)?;
+            let [kp, kd] = self.settled_start_hold_kp_kd;
+            if !(kp.is_finite() && kd.is_finite() && kp > 0.0 && kd >= 0.0) {
+                return Err(format!("{prefix}.settled_start_hold_kp_kd = [{kp}, {kd}] must be a stiffness > 0 and a damping >= 0"));
+            }
+        }
         amplitude("push_speed_mps", self.push_speed_mps)?;
         if self.push_speed_mps > 0.0 {
             range("push_interval_s", self.push_interval_s, 0.0)?;
@@ -129,7 +166,13 @@ impl DomainRandomization {
     }
 
     fn is_on(&self) -> bool {
-        *self != Self { push_interval_s: self.push_interval_s, ..Self::default() }
+        *self
+            != Self {
+                push_interval_s: self.push_interval_s,
+                settled_start_s: self.settled_start_s,
+                settled_start_hold_kp_kd: self.settled_start_hold_kp_kd,
+                ..Self::default()
+            }
     }
 }
 
@@ -139,6 +182,14 @@ struct FloorPair {
     id: usize,
     friction: [f64; 2],
     timeconst: f64,
+}
+
+/// A foot geom that meets the floor, and where it sits when in use.
+#[derive(Debug, Clone)]
+struct FootContactGeom {
+    id: usize,
+    pos: [f64; 3],
+    conaffinity: i32,
 }
 
 /// The model's own values, restored before each episode's draw.
@@ -153,6 +204,12 @@ pub struct Randomizer {
     /// pair's friction, not its geoms', so scaling geoms alone never
     /// reached the feet.
     floor_pairs: Vec<FloorPair>,
+    /// The feet's floor geoms by shape: the model's own (capsules) and the
+    /// corner spheres, which the model holds parked.
+    capsule_feet: Vec<FootContactGeom>,
+    point_feet: Vec<FootContactGeom>,
+    /// Whether this episode walks on the corner spheres.
+    on_point_feet: bool,
     /// dof of each actuated joint.
     dofs: Vec<usize>,
     frictionloss: Vec<f64>,
@@ -161,6 +218,8 @@ pub struct Randomizer {
     torso_mass: f64,
     kp: Vec<f64>,
     kd: Vec<f64>,
+    /// This episode's drawn gains, which a settled start's hold hands back.
+    episode_gains: (Vec<f64>, Vec<f64>),
     next_push_s: f64,
 }
 
@@ -201,13 +260,30 @@ impl Randomizer {
                 friction: [model.pair_friction()[5 * id], model.pair_friction()[5 * id + 1]],
                 timeconst: model.pair_solref()[2 * id],
             })
-            .collect();
+            .collect::<Vec<FloorPair>>();
+        let foot_geom = |id: usize, lift: f64| {
+            let p = &model.geom_pos()[3 * id..3 * id + 3];
+            FootContactGeom { id, pos: [p[0], p[1], p[2] - lift], conaffinity: model.geom_conaffinity()[id] }
+        };
+        let (mut capsule_feet, mut point_feet) = (vec![], vec![]);
+        for pair in &floor_pairs {
+            let (a, b) = (model.pair_geom1()[pair.id], model.pair_geom2()[pair.id]);
+            let geom = if floor.is_some_and(|f| f == a) { b } else { a } as usize;
+            if g1.point_foot_geoms.iter().any(|side| side.contains(&geom)) {
+                point_feet.push(foot_geom(geom, crate::scene::PARKED_FOOT_LIFT_M));
+            } else if g1.foot_geoms.iter().any(|side| side.contains(&geom)) {
+                capsule_feet.push(foot_geom(geom, 0.0));
+            }
+        }
         let dofs = g1.dof_adr.clone();
         Self {
             cfg: cfg.clone(),
             friction,
             friction_geoms,
             floor_pairs,
+            capsule_feet,
+            point_feet,
+            on_point_feet: false,
             frictionloss: dofs.iter().map(|&d| model.dof_frictionloss()[d]).collect(),
             armature: dofs.iter().map(|&d| model.dof_armature()[d]).collect(),
             dofs,
@@ -215,6 +291,7 @@ impl Randomizer {
             torso_mass: model.body_mass()[g1.torso],
             kp: g1.kp.clone(),
             kd: g1.kd.clone(),
+            episode_gains: (g1.kp.clone(), g1.kd.clone()),
             next_push_s: f64::INFINITY,
         }
     }
@@ -236,6 +313,20 @@ impl Randomizer {
             model.pair_friction_mut()[5 * p + 1] = pair.friction[1] * scale;
             model.pair_solref_mut()[2 * p] = timeconst.unwrap_or(pair.timeconst);
         }
+        if c.point_feet_share > 0.0 && !self.point_feet.is_empty() {
+            self.on_point_feet = rng.random_bool(c.point_feet_share);
+            let (down, up) = if self.on_point_feet {
+                (&self.point_feet, &self.capsule_feet)
+            } else {
+                (&self.capsule_feet, &self.point_feet)
+            };
+            for (set, lift, in_use) in [(down, 0.0, true), (up, crate::scene::PARKED_FOOT_LIFT_M, false)] {
+                for g in set {
+                    model.geom_pos_mut()[3 * g.id..3 * g.id + 3].copy_from_slice(&[g.pos[0], g.pos[1], g.pos[2] + lift]);
+                    model.geom_conaffinity_mut()[g.id] = if in_use { g.conaffinity } else { 0 };
+                }
+            }
+        }
         for (i, &d) in self.dofs.iter().enumerate() {
             model.dof_frictionloss_mut()[d] =
                 if c.joint_frictionloss_nm[1] > 0.0 { draw(rng, c.joint_frictionloss_nm) } else { self.frictionloss[i] };
@@ -246,16 +337,38 @@ impl Randomizer {
         let kp: Vec<f64> = self.kp.iter().zip(&gains).map(|(k, s)| k * s).collect();
         let kd: Vec<f64> = self.kd.iter().zip(&gains).map(|(k, s)| k * s).collect();
         set_pd_gains(model, &kp, &kd);
+        self.episode_gains = (kp, kd);
     }
 
-    /// Perturbs the start pose (after the reset pose) and schedules the
-    /// first push.
-    pub fn randomize_start(&mut self, model: &Model, data: &mut Data, g1: &G1, rng: &mut NavRng) {
+    /// Whether the episode drawn last stands on the corner-sphere feet.
+    pub fn on_point_feet(&self) -> bool {
+        self.on_point_feet
+    }
+
+    /// Perturbs the start pose (after the reset pose and the layout), lets
+    /// the robot settle on the servos' hold of it when this episode starts
+    /// settled, and schedules the first push. Returns the seconds settled.
+    pub fn randomize_start(&mut self, model: &mut Model, data: &mut Data, g1: &G1, rng: &mut NavRng) -> f64 {
         if perturb_joints(data, g1, self.cfg.reset_joint_noise_rad, rng) {
             data.forward(model);
         }
+        let mut settled_s = 0.0;
+        if self.cfg.settled_start_share > 0.0 && rng.random_bool(self.cfg.settled_start_share) {
+            let steps = (draw(rng, self.cfg.settled_start_s) / model.timestep()).round() as usize;
+            let [kp, kd] = self.cfg.settled_start_hold_kp_kd;
+            set_pd_gains(model, &vec![kp; self.kp.len()], &vec![kd; self.kd.len()]);
+            // ctrl holds the start pose's targets from the reset.
+            for _ in 0..steps {
+                data.step(model);
+            }
+            let (kp, kd) = &self.episode_gains;
+            set_pd_gains(model, kp, kd);
+            data.forward(model);
+            settled_s = steps as f64 * model.timestep();
+        }
         self.next_push_s =
             if self.cfg.push_speed_mps > 0.0 { data.time() + draw(rng, self.cfg.push_interval_s) } else { f64::INFINITY };
+        settled_s
     }
 
     /// Pushes the base when its time has come: a planar velocity kick.

@@ -92,7 +92,11 @@ pub struct G1 {
     pub feet: [usize; 2],
     /// Geoms that belong to each foot (for slip/impact/contact classification).
     pub foot_geoms: [Vec<usize>; 2],
-    /// Every robot collider geom (groups 3 and 4).
+    /// The training model's corner-sphere feet (parked unless randomisation
+    /// puts them down; [`crate::scene::POINT_FOOT_PREFIX`]), also in
+    /// `foot_geoms`; empty on the mesh model.
+    pub point_foot_geoms: [Vec<usize>; 2],
+    /// Every robot collider geom (groups 3 and 4) but the point feet.
     pub collider_geoms: Vec<usize>,
     pub base_height: f64,
 }
@@ -133,6 +137,7 @@ impl G1 {
             torso,
             feet,
             foot_geoms: [vec![], vec![]],
+            point_foot_geoms: [vec![], vec![]],
             collider_geoms: vec![],
             base_height: cfg.base_height,
         };
@@ -171,6 +176,15 @@ impl G1 {
         for geom in 0..model.ngeom() {
             let b = bodyid[geom] as usize;
             if b == 0 || !(groups[geom] == 3 || groups[geom] == 4) {
+                continue;
+            }
+            // The point feet touch only the floor, through their pairs: no
+            // obstacle affinity, so that parked they touch nothing at all.
+            if model.name(ObjType::Geom, geom).is_some_and(|n| n.contains(crate::scene::POINT_FOOT_PREFIX)) {
+                if let Some(side) = feet.iter().position(|&f| f == b) {
+                    g.foot_geoms[side].push(geom);
+                    g.point_foot_geoms[side].push(geom);
+                }
                 continue;
             }
             g.collider_geoms.push(geom);

@@ -4,7 +4,11 @@
 //!   (primitive capsule/box colliders, explicit foot-floor contact pairs),
 //!   strips the visual meshes and the sensor block (we read state directly),
 //!   and adds the floor, a pool of obstacle boxes and the foot/floor pairs.
-//!   No mesh is loaded, so it compiles in milliseconds and copies cheaply
+//!   Each foot also carries the mesh model's four 5 mm corner spheres
+//!   ([`POINT_FOOT_PREFIX`]), parked [`PARKED_FOOT_LIFT_M`] up inside the leg
+//!   with floor pairs of their own, so that domain randomisation can swap
+//!   the foot's contact shape per episode without a second model
+//!   ([`crate::randomize`]); parked, they touch nothing. No mesh is loaded, so it compiles in milliseconds and copies cheaply
 //!   (each env owns a copy so its obstacles can move).
 //! * The **mesh model** is the menagerie `g1.xml` with the same floor and
 //!   obstacle pool: for pictures and for the speed comparison of
@@ -24,6 +28,13 @@ pub const OBSTACLE_GROUP: i32 = 1;
 pub const OBSTACLE_CONTACT_BIT: i32 = 2;
 /// Name prefix of pooled obstacle geoms: `obstacle_00`, `obstacle_01`, ...
 pub const OBSTACLE_PREFIX: &str = "obstacle_";
+/// Name infix of the training model's corner-sphere feet:
+/// `left_foot_point1_collision` .. `right_foot_point4_collision`.
+pub const POINT_FOOT_PREFIX: &str = "_foot_point";
+/// How far above their place (in the foot's frame) the contact shape not in
+/// use is parked: inside the shank, out of the floor's reach while the robot
+/// stands.
+pub const PARKED_FOOT_LIFT_M: f64 = 0.3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
@@ -78,6 +89,34 @@ fn between<'a>(text: &'a str, open: &str, close: &str) -> Option<&'a str> {
     Some(&text[a..b])
 }
 
+/// Value of attribute `name` in the XML element text `element`.
+fn attribute<'a>(element: &'a str, name: &str) -> Option<&'a str> {
+    let key = format!(" {name}=\"");
+    let a = element.find(&key)? + key.len();
+    Some(&element[a..a + element[a..].find('"')?])
+}
+
+/// The mesh G1's foot: its corner spheres' radius and their centres in the
+/// ankle-roll frame (the same for both feet), read from `g1.xml`.
+fn mesh_foot_points(dir: &Path) -> Result<(String, Vec<[f64; 3]>), SceneError> {
+    let path = dir.join("g1.xml");
+    let text = read(&path)?;
+    let unexpected = |what| SceneError::UnexpectedXml { path: path.clone(), what };
+    let default = between(&text, "<default class=\"foot\">", "</default>").ok_or(unexpected("no foot default class"))?;
+    let radius = attribute(default, "size").ok_or(unexpected("the foot default class has no size"))?.to_string();
+    let body = between(&text, "<body name=\"left_ankle_roll_link\"", "</body>").ok_or(unexpected("no left_ankle_roll_link body"))?;
+    let mut points = vec![];
+    for line in body.lines().filter(|l| l.contains("class=\"foot\"")) {
+        let pos = attribute(line, "pos").ok_or(unexpected("a foot geom has no pos"))?;
+        let v: Vec<f64> = pos.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+        points.push(<[f64; 3]>::try_from(v.as_slice()).map_err(|_| unexpected("a foot geom's pos is not 3 numbers"))?);
+    }
+    if points.is_empty() {
+        return Err(unexpected("the left foot has no foot-class geoms"));
+    }
+    Ok((radius, points))
+}
+
 /// XML text of the training scene with `pool` obstacle boxes.
 pub fn training_scene_xml(pool: usize) -> Result<String, SceneError> {
     let dir = g1_dir();
@@ -90,6 +129,26 @@ pub fn training_scene_xml(pool: usize) -> Result<String, SceneError> {
     let scene = read(&scene_path)?;
     let contact = between(&scene, "<contact>", "</contact>")
         .ok_or(SceneError::UnexpectedXml { path: scene_path.clone(), what: "no <contact> block" })?;
+    // The point feet meet the floor as the capsules do: the same pair
+    // stiffness and friction (randomisation scales both alike).
+    let capsule_pair = between(contact, "<pair name=\"left_foot1_floor\"", "/>")
+        .ok_or(SceneError::UnexpectedXml { path: scene_path.clone(), what: "no left_foot1_floor pair" })?;
+    let pair_attr = |name| {
+        attribute(capsule_pair, name)
+            .ok_or(SceneError::UnexpectedXml { path: scene_path.clone(), what: "the left_foot1_floor pair lacks solref or friction" })
+    };
+    let (solref, friction) = (pair_attr("solref")?, pair_attr("friction")?);
+    let (radius, points) = mesh_foot_points(&dir)?;
+    let mut point_pairs = String::new();
+    for side in ["left", "right"] {
+        for i in 1..=points.len() {
+            point_pairs.push_str(&format!(
+                "    <pair name=\"{side}{POINT_FOOT_PREFIX}{i}_floor\" geom1=\"{side}{POINT_FOOT_PREFIX}{i}_collision\" \
+                 geom2=\"floor\" solref=\"{solref}\" friction=\"{friction}\" condim=\"3\"/>\n"
+            ));
+        }
+    }
+    let contact = contact.replace("</contact>", &format!("{point_pairs}  </contact>"));
     let mut out = String::with_capacity(robot.len());
     let mut in_sensor = false;
     for line in robot.lines() {
@@ -109,11 +168,28 @@ pub fn training_scene_xml(pool: usize) -> Result<String, SceneError> {
             out.push_str(&obstacle_pool_xml(pool));
         }
         if t.starts_with("</mujoco>") {
-            out.push_str(contact);
+            out.push_str(&contact);
             out.push('\n');
         }
         out.push_str(line);
         out.push('\n');
+        for side in ["left", "right"] {
+            if t.starts_with(&format!("<geom name=\"{side}_foot_box_collision\"")) {
+                for (i, p) in points.iter().enumerate() {
+                    out.push_str(&format!(
+                        "                  <geom name=\"{side}{POINT_FOOT_PREFIX}{}_collision\" type=\"sphere\" size=\"{radius}\" \
+                         pos=\"{} {} {}\" group=\"3\"/>\n",
+                        i + 1,
+                        p[0],
+                        p[1],
+                        p[2] + PARKED_FOOT_LIFT_M
+                    ));
+                }
+            }
+        }
+    }
+    if !out.contains(&format!("right{POINT_FOOT_PREFIX}1_collision")) {
+        return Err(SceneError::UnexpectedXml { path: robot_path, what: "no right_foot_box_collision geom to put the point feet beside" });
     }
     if !out.contains("name=\"floor\"") {
         return Err(SceneError::UnexpectedXml { path: robot_path, what: "no </worldbody>" });

@@ -19,7 +19,7 @@ fn training_model_is_mesh_free_and_has_the_pool() {
     assert!(m.id(lpnav_mujoco::ObjType::Geom, "obstacle_08").is_none());
     assert!(m.raw().nmesh == 0, "training model must not load meshes");
     assert!(g1.collider_geoms.len() > 20);
-    assert_eq!(g1.foot_geoms[0].len(), 4);
+    assert_eq!(g1.foot_geoms[0].len(), 8, "the foot box, three capsules and four parked corner spheres");
     // mjlab's gains: hip pitch 40.2/2.6, knee 99.1/6.3, ankle 28.5/1.8.
     let idx = |n: &str| g1.joint_names.iter().position(|j| j == n).unwrap();
     for (joint, kp, kd) in [("left_hip_pitch_joint", 40.2, 2.6), ("left_knee_joint", 99.1, 6.3), ("right_ankle_pitch_joint", 28.5, 1.8)] {

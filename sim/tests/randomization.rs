@@ -27,6 +27,11 @@ fn every_term() -> DomainRandomization {
         pd_gain_scale: [0.9, 1.1],
         push_interval_s: [1.0, 2.0],
         push_speed_mps: 0.4,
+        point_feet_share: 0.5,
+        // Checked on its own below: settling moves the start pose.
+        settled_start_share: 0.0,
+        settled_start_s: [1.0, 1.0],
+        settled_start_hold_kp_kd: [500.0, 10.0],
     }
 }
 
@@ -80,7 +85,7 @@ fn each_term_moves_its_model_values_inside_its_range_and_redraws_per_episode() {
                 assert_eq!(model.pair_solref()[2 * p + 1], nominal.pair_solref()[2 * p + 1], "damping ratio kept");
             }
         }
-        assert!(floor_pairs >= 6, "the training model's three foot capsules a side touch the floor by pairs: {floor_pairs}");
+        assert!(floor_pairs >= 14, "three foot capsules and four corner spheres a side touch the floor by pairs: {floor_pairs}");
         // And MuJoCo applies it: the standing robot's foot contacts carry it.
         let mut standing = Data::new(&model);
         g1.reset_pose(&model, &mut standing, 0.0, 0.0, 0.0);
@@ -106,7 +111,7 @@ fn each_term_moves_its_model_values_inside_its_range_and_redraws_per_episode() {
     // Start pose and pushes.
     let mut data = Data::new(&model);
     g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
-    randomizer.randomize_start(&model, &mut data, &g1, &mut rng);
+    randomizer.randomize_start(&mut model, &mut data, &g1, &mut rng);
     let offsets: Vec<f64> = g1.qpos_adr.iter().zip(&g1.q0).map(|(&adr, q0)| data.qpos()[adr] - q0).collect();
     assert!(offsets.iter().all(|o| o.abs() <= 0.05), "{offsets:?}");
     assert!(offsets.iter().any(|o| o.abs() > 1e-4), "the start pose moved");
@@ -133,7 +138,7 @@ fn without_randomisation_nothing_changes_and_nothing_is_drawn() {
     randomizer.randomize_model(&mut model, &mut rng);
     let mut data = Data::new(&model);
     g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
-    randomizer.randomize_start(&model, &mut data, &g1, &mut rng);
+    randomizer.randomize_start(&mut model, &mut data, &g1, &mut rng);
     for _ in 0..100 {
         assert!(!randomizer.maybe_push(&mut data, &mut rng));
         data.step(&model);
@@ -150,7 +155,10 @@ fn without_randomisation_nothing_changes_and_nothing_is_drawn() {
 
 #[test]
 fn bad_ranges_are_refused_by_name() {
-    let cases: [(&str, DomainRandomization); 7] = [
+    let cases: [(&str, DomainRandomization); 10] = [
+        ("point_feet_share", DomainRandomization { point_feet_share: 1.5, ..Default::default() }),
+        ("settled_start_share", DomainRandomization { settled_start_share: -0.1, ..Default::default() }),
+        ("settled_start_s", DomainRandomization { settled_start_share: 0.5, settled_start_s: [2.0, 1.0], ..Default::default() }),
         ("friction_scale", DomainRandomization { friction_scale: [1.2, 0.4], ..Default::default() }),
         ("armature_scale", DomainRandomization { armature_scale: [f64::NAN, 1.0], ..Default::default() }),
         ("joint_frictionloss_nm", DomainRandomization { joint_frictionloss_nm: [-0.1, 0.2], ..Default::default() }),
@@ -187,4 +195,108 @@ fn a_softer_floor_draw_lets_the_standing_robot_sink_deeper() {
     };
     let (stiff, soft) = (sink(0.01), sink(0.03));
     assert!(soft > 2.0 * stiff, "mean penetration {soft:.5} m at 0.03 s against {stiff:.5} m at 0.01 s");
+}
+
+/// The robot geoms touching the floor after `seconds` standing at the
+/// nominal pose.
+fn floor_contacts_standing(model: &Model, g1: &G1, seconds: f64) -> Vec<usize> {
+    let floor = model.id(ObjType::Geom, "floor").unwrap();
+    let mut data = Data::new(model);
+    g1.reset_pose(model, &mut data, 0.0, 0.0, 0.0);
+    for _ in 0..(seconds / model.timestep()) as usize {
+        data.step(model);
+    }
+    let mut geoms: Vec<usize> = data
+        .contacts()
+        .filter_map(|c| if c.geom1 == floor { Some(c.geom2) } else if c.geom2 == floor { Some(c.geom1) } else { None })
+        .collect();
+    geoms.sort_unstable();
+    geoms.dedup();
+    geoms
+}
+
+/// The foot's contact shape is drawn per episode: on a point-feet episode
+/// the standing robot touches the floor with the mesh G1's corner spheres
+/// only (at their mesh-model places), on the others with the capsules
+/// only, and the model's values come back exactly; without the term the
+/// parked spheres touch nothing.
+#[test]
+fn the_foot_shape_draw_puts_one_shape_down_and_parks_the_other() {
+    let (mut model, g1) = g1_model();
+    let nominal = model.try_clone().unwrap();
+    let points: Vec<usize> = g1.point_foot_geoms.concat();
+    assert_eq!(points.len(), 8, "four corner spheres a foot");
+    for &g in &points {
+        assert_eq!(model.geom_conaffinity()[g], 0, "a parked sphere has no obstacle affinity");
+        assert!(!g1.collider_geoms.contains(&g));
+    }
+    // Without the term: the capsules alone, as before the spheres existed.
+    let touching = floor_contacts_standing(&model, &g1, 0.3);
+    assert!(!touching.is_empty() && touching.iter().all(|g| !points.contains(g)), "{touching:?}");
+
+    let cfg = DomainRandomization { point_feet_share: 0.5, ..DomainRandomization::default() };
+    cfg.validate("env.randomization").unwrap();
+    let mut randomizer = Randomizer::new(&model, &g1, &cfg);
+    let mut rng = seeded_rng(5);
+    let (mut on_points, mut on_capsules) = (0, 0);
+    for _episode in 0..12 {
+        randomizer.randomize_model(&mut model, &mut rng);
+        let touching = floor_contacts_standing(&model, &g1, 0.3);
+        let feet: Vec<usize> = g1.foot_geoms.concat();
+        assert!(touching.iter().all(|g| feet.contains(g)), "only the feet touch the floor: {touching:?}");
+        if randomizer.on_point_feet() {
+            on_points += 1;
+            assert!(touching.iter().all(|g| points.contains(g)), "point-feet episode, touching {touching:?}");
+            for side in &g1.point_foot_geoms {
+                let down = side.iter().filter(|g| touching.contains(g)).count();
+                assert!(down >= 2, "a standing foot rests on at least 2 of its 4 corners: {down}");
+            }
+            // Where the mesh G1 has them: heel and toe corners of a sole
+            // 0.17 m long, 0.035 m below the ankle.
+            let z: Vec<f64> = points.iter().map(|&g| model.geom_pos()[3 * g + 2]).collect();
+            assert!(z.iter().all(|z| (z + 0.03).abs() < 1e-9), "{z:?}");
+        } else {
+            on_capsules += 1;
+            assert!(touching.iter().all(|g| !points.contains(g)), "capsule episode, touching {touching:?}");
+            assert_eq!(model.geom_pos(), nominal.geom_pos(), "the capsules come back exactly");
+            assert_eq!(model.geom_conaffinity(), nominal.geom_conaffinity());
+        }
+    }
+    assert!(on_points >= 2 && on_capsules >= 2, "both shapes drawn over 12 episodes: {on_points} / {on_capsules}");
+}
+
+/// A settled start hands the policy a robot at rest on both feet after the
+/// drawn hold, as a gantry release does, with the episode's own gains back
+/// in the servos.
+#[test]
+fn a_settled_start_stands_at_rest_on_both_feet() {
+    let (mut model, g1) = g1_model();
+    let nominal = model.try_clone().unwrap();
+    let floor = model.id(ObjType::Geom, "floor").unwrap();
+    let cfg = DomainRandomization { settled_start_share: 1.0, settled_start_s: [0.8, 1.2], ..DomainRandomization::default() };
+    cfg.validate("env.randomization").unwrap();
+    let mut randomizer = Randomizer::new(&model, &g1, &cfg);
+    let mut rng = seeded_rng(2);
+    for _episode in 0..3 {
+        let mut data = Data::new(&model);
+        g1.reset_pose(&model, &mut data, 0.0, 0.0, 0.0);
+        let drop_height = data.qpos()[2];
+        let settled = randomizer.randomize_start(&mut model, &mut data, &g1, &mut rng);
+        assert!((0.8..=1.2 + model.timestep()).contains(&settled), "held {settled} s");
+        assert!((data.time() - settled).abs() < 1e-9);
+        let speed = data.qvel()[..6].iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(speed < 0.05, "the base is at rest after the hold: |v| {speed:.4}");
+        let height = data.qpos()[2];
+        assert!((height - drop_height).abs() < 0.02, "standing at {height:.3} m (reset pose {drop_height:.3} m)");
+        let mut feet_down = [false; 2];
+        for c in data.contacts().filter(|c| c.geom1 == floor || c.geom2 == floor) {
+            let g = if c.geom1 == floor { c.geom2 } else { c.geom1 };
+            for side in 0..2 {
+                feet_down[side] |= g1.foot_geoms[side].contains(&g);
+            }
+        }
+        assert_eq!(feet_down, [true, true], "both feet on the floor");
+        assert_eq!(model.actuator_gainprm(), nominal.actuator_gainprm(), "the hold hands the episode's gains back");
+        assert_eq!(model.actuator_biasprm(), nominal.actuator_biasprm());
+    }
 }

@@ -49,6 +49,9 @@ pub struct DeployConfig {
     /// milliseconds; a larger lead is a wrong clock whose stamps would make
     /// every later goal look out of order.
     pub max_goal_clock_skew_s: f64,
+    /// How a robot that does not stand at the backbone's nominal pose (a G1
+    /// taken off its stand, straight-legged) is brought there first.
+    pub stand_up: StandUpConfig,
     /// Sensors, safety filter and metric thresholds (shared with training).
     pub nav: NavConfig,
     /// The G1's PD gains and action scale (shared with training).
@@ -73,11 +76,36 @@ impl Default for DeployConfig {
             torch_threads: 1,
             max_goal_speed_mps: 3.0,
             max_goal_clock_skew_s: 1.0,
+            stand_up: StandUpConfig::default(),
             nav: NavConfig::default(),
             robot: RobotConfig::default(),
             sim: SimRobotConfig::default(),
             unitree: Default::default(),
         }
+    }
+}
+
+/// The stand-up before the backbone engages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StandUpConfig {
+    /// Seconds from the robot's first reading to the backbone taking over;
+    /// 0 engages it at once. 2.0: the first half moves the joints smoothly
+    /// from where they are to the nominal pose, the second holds it while
+    /// the robot settles on both feet: the settled start the campaign's
+    /// backbone trains on (`settled_start_*` in `[env.randomization]`).
+    /// A backbone handed a straight-legged G1 (a stand's pose) meets joint
+    /// offsets it never saw.
+    pub seconds: f64,
+    /// Stiffness (N m/rad) and damping (N m s/rad) of every joint while
+    /// standing up. [500, 10]: the training's settled-start hold; the
+    /// backbone's own gains cannot hold the G1 up without it.
+    pub kp_kd: [f64; 2],
+}
+
+impl Default for StandUpConfig {
+    fn default() -> Self {
+        Self { seconds: 2.0, kp_kd: [500.0, 10.0] }
     }
 }
 
@@ -119,6 +147,21 @@ impl DeployConfig {
         }
         if !(self.damping_kd >= 0.0 && self.damping_kd.is_finite()) {
             return Err(ConfigError::Field { field: "damping_kd", value: self.damping_kd.to_string(), why: "must be >= 0" });
+        }
+        if !(self.stand_up.seconds >= 0.0 && self.stand_up.seconds.is_finite()) {
+            return Err(ConfigError::Field {
+                field: "stand_up.seconds",
+                value: self.stand_up.seconds.to_string(),
+                why: "must be a number of seconds >= 0",
+            });
+        }
+        let [kp, kd] = self.stand_up.kp_kd;
+        if !(kp > 0.0 && kp.is_finite() && kd >= 0.0 && kd.is_finite()) {
+            return Err(ConfigError::Field {
+                field: "stand_up.kp_kd",
+                value: format!("[{kp}, {kd}]"),
+                why: "must be a stiffness > 0 and a damping >= 0",
+            });
         }
         if self.telemetry_every == 0 {
             return Err(ConfigError::Field { field: "telemetry_every", value: "0".into(), why: "must be at least 1" });

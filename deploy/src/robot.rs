@@ -137,6 +137,12 @@ pub trait Robot {
     /// never keeps the last PD targets of a stride it is no longer taking.
     /// It must work from any state, also after an error of the robot itself.
     fn safe_stop(&mut self, damping_kd: f64) -> Result<(), RobotError>;
+    /// Whether the runtime must stand the robot up (`[stand_up]`) before
+    /// the backbone engages: true for a real robot, which starts wherever
+    /// its stand left it; the sim robot starts at the training start pose.
+    fn needs_stand_up(&self) -> bool {
+        true
+    }
 }
 
 /// Checks a command's sizes and values against `joints` (shared by every

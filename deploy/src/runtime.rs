@@ -62,6 +62,9 @@ impl JointTable {
 /// What the loop is doing.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Mode {
+    /// Moving to the nominal pose on stiff servos before the backbone
+    /// engages (`[stand_up]`); this much robot time is left.
+    StandingUp { left_s: f64 },
     /// Following the goal.
     Walk,
     /// At the goal: standing.
@@ -78,6 +81,7 @@ impl Mode {
     /// The telemetry `mode` string.
     pub fn label(&self) -> String {
         match self {
+            Mode::StandingUp { left_s } => format!("standing up ({left_s:.1} s left)"),
             Mode::Walk => "walk".into(),
             Mode::Arrived => "arrived".into(),
             Mode::NoGoal => "stopped (no goal)".into(),
@@ -200,6 +204,24 @@ pub struct RunOptions {
     pub realtime: bool,
 }
 
+/// The stand-up in progress.
+#[derive(Debug, Clone)]
+struct StandUp {
+    /// Joint positions at its first step (empty until then).
+    from: Vec<f64>,
+    elapsed_s: f64,
+}
+
+impl StandUp {
+    /// Joint targets `elapsed_s` into a stand-up of `seconds`: a smoothstep
+    /// from `from` to `q0` over the first half, then `q0`.
+    fn targets(&self, q0: &[f64], seconds: f64) -> Vec<f64> {
+        let x = (self.elapsed_s / (0.5 * seconds).max(1e-9)).clamp(0.0, 1.0);
+        let w = x * x * (3.0 - 2.0 * x);
+        self.from.iter().zip(q0).map(|(&a, &b)| a + w * (b - a)).collect()
+    }
+}
+
 /// The deploy runtime around one robot.
 pub struct Runtime<R: Robot> {
     cfg: DeployConfig,
@@ -232,6 +254,8 @@ pub struct Runtime<R: Robot> {
     last_ray_frame_s: Option<f64>,
     /// The safe-stop has been commanded since the last step.
     stopped: bool,
+    /// Set until the robot has stood up (robots that need it, `[stand_up]`).
+    stand_up: Option<StandUp>,
 }
 
 impl<R: Robot> Runtime<R> {
@@ -255,7 +279,10 @@ impl<R: Robot> Runtime<R> {
             // libtorch fixes its inter-op pool on first use; inference still runs.
             eprintln!("lpnav deploy: torch threads not set to {}: {e}", cfg.torch_threads);
         }
+        let stand_up =
+            (robot.needs_stand_up() && cfg.stand_up.seconds > 0.0).then(|| StandUp { from: vec![], elapsed_s: 0.0 });
         Ok(Self {
+            stand_up,
             goal: GoalTracker::new(
                 goal,
                 cfg.command_timeout_s,
@@ -471,6 +498,14 @@ impl<R: Robot> Runtime<R> {
         if let Mode::Stale { .. } = self.mode {
             self.counters.stale_steps += 1;
         }
+        let seconds = self.cfg.stand_up.seconds;
+        if let (false, Some(up)) = (matches!(self.mode, Mode::Damping { .. }), &mut self.stand_up) {
+            if up.from.is_empty() {
+                up.from.clone_from(&s.joint_pos);
+                eprintln!("lpnav deploy: standing up for {seconds} s before the backbone engages");
+            }
+            self.mode = Mode::StandingUp { left_s: (seconds - up.elapsed_s).max(0.0) };
+        }
 
         // Goal controller (R1), then the planner's heading, then the filter.
         let cmd_goal = match (&self.mode, goal_world) {
@@ -498,6 +533,10 @@ impl<R: Robot> Runtime<R> {
         let command = if let Mode::Damping { .. } = self.mode {
             self.last_action.fill(0.0);
             JointCommand { q_target: s.joint_pos.clone(), kp: vec![0.0; self.joints.len()], kd: vec![self.cfg.damping_kd; self.joints.len()] }
+        } else if let (Mode::StandingUp { .. }, Some(up)) = (&self.mode, &self.stand_up) {
+            let [kp, kd] = self.cfg.stand_up.kp_kd;
+            let n = self.joints.len();
+            JointCommand { q_target: up.targets(&self.joints.q0, seconds), kp: vec![kp; n], kd: vec![kd; n] }
         } else {
             let inputs = BackboneInputs {
                 ang_vel_body: s.ang_vel_body,
@@ -561,8 +600,17 @@ impl<R: Robot> Runtime<R> {
         }
         self.stats.record(start.elapsed().as_secs_f32() * 1e6, period_us);
         self.counters.steps += 1;
-        if !matches!(self.mode, Mode::Damping { .. }) {
-            self.gait_clock_s += self.cfg.control_dt() as f32;
+        match (&self.mode, &mut self.stand_up) {
+            (Mode::Damping { .. }, _) => {}
+            // The backbone's clock starts when it engages, as an episode's.
+            (Mode::StandingUp { .. }, Some(up)) => {
+                up.elapsed_s += self.cfg.control_dt();
+                if up.elapsed_s >= seconds - 1e-9 {
+                    self.stand_up = None;
+                    eprintln!("lpnav deploy: stood up; the backbone takes over");
+                }
+            }
+            _ => self.gait_clock_s += self.cfg.control_dt() as f32,
         }
         Ok(telemetry)
     }

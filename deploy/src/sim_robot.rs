@@ -33,11 +33,15 @@ pub struct SimRobotConfig {
     /// either, and without it every seed of a flat-ground run is the same
     /// run (the backbone and the physics are deterministic).
     pub start_joint_noise_rad: f64,
+    /// Run the deploy's stand-up (`[stand_up]`) before the backbone, as a
+    /// real G1 does. false: the sim robot starts at the training start pose
+    /// and the backbone engages at once, as in a training episode.
+    pub stand_up: bool,
 }
 
 impl Default for SimRobotConfig {
     fn default() -> Self {
-        Self { physics_dt: 0.005, hard_collision_force_n: 350.0, seed: 0, start_joint_noise_rad: 0.02 }
+        Self { physics_dt: 0.005, hard_collision_force_n: 350.0, seed: 0, start_joint_noise_rad: 0.02, stand_up: false }
     }
 }
 
@@ -217,6 +221,10 @@ impl Robot for SimRobot {
         self.send(&damping_command(&self.state.joint_pos, joints, damping_kd))?;
         self.safe_stops += 1;
         Ok(())
+    }
+
+    fn needs_stand_up(&self) -> bool {
+        self.cfg.stand_up
     }
 
     fn advance(&mut self, dt: f64) -> Result<(), RobotError> {

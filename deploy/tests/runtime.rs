@@ -245,3 +245,53 @@ fn the_planner_overwrites_the_heading_only_and_a_foreign_planner_is_refused() {
         assert!(e.contains("observation layout mismatch") && e.contains("rays_left=32"), "{e}");
     }
 }
+
+/// A robot that needs standing up (a G1 off its stand; here the sim robot
+/// with `[sim] stand_up`, started well off the nominal pose) is moved to
+/// the nominal pose on the stiff stand-up servos, upright on both feet, and
+/// only then meets the backbone, whose gait clock starts there; the default
+/// sim robot engages the backbone at its first step.
+#[test]
+fn a_robot_off_its_stand_stands_up_before_the_backbone_engages() {
+    let mut cfg = DeployConfig::default();
+    cfg.sim.stand_up = true;
+    cfg.sim.start_joint_noise_rad = 0.08;
+    let (seconds, [kp, kd]) = (cfg.stand_up.seconds, cfg.stand_up.kp_kd);
+    let steps = (seconds / cfg.control_dt()).round() as usize;
+    let goal = GoalSource::Fixed { goal_body: [3.0, 0.0], speed: 0.5 };
+    let mut rt = runtime(cfg.clone(), goal.clone(), RuntimeIo::default());
+    let q0 = rt.robot().g1().q0.clone();
+    let off_pose = rt.robot().truth().joint_pos.iter().zip(&q0).map(|(q, q0)| (q - q0).abs()).fold(0.0, f64::max);
+    assert!(off_pose > 0.05, "the robot starts off the nominal pose ({off_pose:.3} rad)");
+    for k in 0..steps {
+        let t = rt.step().expect("step");
+        assert!(matches!(rt.mode(), Mode::StandingUp { .. }), "step {k}: {:?}", rt.mode());
+        assert!(t.mode.starts_with("standing up"), "{}", t.mode);
+        assert_eq!(t.cmd_filtered.speed, 0.0, "no walking while standing up");
+        let (gains_kp, gains_kd) = rt.robot().gains();
+        assert!(gains_kp.iter().all(|&g| g == kp) && gains_kd.iter().all(|&g| g == kd), "stand-up servos");
+        assert_eq!(rt.gait_clock_s(), 0.0, "the backbone's clock waits for it to engage");
+        rt_advance(&mut rt);
+        assert!(rt.robot().truth().base_pos[2] > 0.7, "step {k}: upright while standing up");
+    }
+    let truth = rt.robot().truth();
+    let off_pose = truth.joint_pos.iter().zip(&q0).map(|(q, q0)| (q - q0).abs()).fold(0.0, f64::max);
+    assert!(off_pose < 0.03, "at the nominal pose when the backbone engages ({off_pose:.3} rad off)");
+    // Stiff servos leave the whole body rocking a little on its ankles
+    // (~3 deg, a ~1 s period): well inside the pushes the backbone trains on.
+    let speed = truth.lin_vel_body.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(speed < 0.2, "near rest when the backbone engages: {speed:.3} m/s");
+    let g = truth.projected_gravity;
+    assert!(g[2] < -(5f64.to_radians().cos()), "upright within 5 deg when the backbone engages: {g:?}");
+    let t = rt.step().expect("step");
+    assert_eq!(*rt.mode(), Mode::Walk, "the backbone follows the goal after the stand-up");
+    assert!((t.cmd_goal.speed - 0.5).abs() < 1e-6);
+    let table = JointTable::from_g1(rt.robot().g1());
+    assert_eq!(rt.robot().gains().0, table.kp.as_slice(), "the backbone's own gains");
+    assert!((rt.gait_clock_s() - cfg.control_dt() as f32).abs() < 1e-6);
+
+    // The default sim robot starts at the training start pose: no stand-up.
+    let mut rt = runtime(DeployConfig::default(), goal, RuntimeIo::default());
+    rt.step().expect("step");
+    assert_eq!(*rt.mode(), Mode::Walk);
+}

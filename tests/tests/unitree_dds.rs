@@ -125,26 +125,29 @@ fn finish(proc: &mut Proc, within: Duration) -> Result<(bool, String)> {
 fn deploy_holds_the_standin_g1_upright_over_dds_with_valid_crcs_and_telemetry_on_the_usual_keys() -> Result<()> {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let bench = Bench::up()?;
-    let mut standin = bench.standin("standin", &["--duration", "14"])?;
+    let mut standin = bench.standin("standin", &["--duration", "16"])?;
     let mcap = bench.path("g1.mcap");
     let mut record =
-        bench.cluster.spawn("g1", "record", DRIVER, &["record".into(), mcap.display().to_string(), "--duration".into(), "11".into()])?;
+        bench.cluster.spawn("g1", "record", DRIVER, &["record".into(), mcap.display().to_string(), "--duration".into(), "13".into()])?;
     std::thread::sleep(Duration::from_secs(1));
-    // 8 s of wall time: the stand-in's robot clock runs slower than the wall
-    // on a loaded machine, and the test wants 5 s of robot time commanded.
-    let mut deploy = bench.deploy("deploy", &["--duration", "8"])?;
+    // 10 s of wall time: the stand-in's robot clock runs slower than the wall
+    // on a loaded machine, and the test wants 5 s of robot time commanded
+    // after the 2 s stand-up.
+    let mut deploy = bench.deploy("deploy", &["--duration", "10"])?;
     let (ok, deploy_log) = finish(&mut deploy, Duration::from_secs(60))?;
     ensure!(ok, "lpnav deploy --robot unitree failed:\n{deploy_log}");
     let (_, standin_log) = finish(&mut standin, Duration::from_secs(30))?;
     let (record_ok, record_log) = finish(&mut record, Duration::from_secs(30))?;
     let r = bench.report("standin")?;
     let logs = format!("{deploy_log}\n{standin_log}\n{record_log}");
-    // 8 s at 50 Hz, every command's CRC good by the SDK's own check.
-    ensure!(num(&r, "commands") >= 380.0, "{r}\n{logs}");
+    // 10 s at 50 Hz, every command's CRC good by the SDK's own check.
+    ensure!(num(&r, "commands") >= 480.0, "{r}\n{logs}");
     ensure!(num(&r, "bad_crc") == 0.0, "commands with a bad CRC: {r}");
     ensure!(r["mode_machine_echoed"] == serde_json::json!([15]), "LowCmd must echo the robot's mode_machine: {r}");
-    // Upright on the backbone's commands alone (the gantry let go at the first).
-    ensure!(num(&r, "commanded_seconds") >= 5.0, "5 s of robot time under the policy: {r}\n{logs}");
+    // Upright on the deploy's commands alone (the gantry let go at the
+    // first): the stand-up from the stand's straight legs, then the backbone.
+    ensure!(deploy_log.contains("standing up for 2 s") && deploy_log.contains("stood up; the backbone takes over"), "{deploy_log}");
+    ensure!(num(&r, "commanded_seconds") >= 7.0, "5 s of robot time under the policy after the stand-up: {r}\n{logs}");
     ensure!(num(&r, "pelvis_height_min_commanded") > 0.6, "the G1 sagged or fell under the policy: {r}\n{logs}");
     // The stand-in saw the loop answer its states (reserve[0] carries the tick).
     ensure!(num(&r, "latency_samples") >= 380.0 && num(&r, "latency_ms_median") < 50.0, "{r}");

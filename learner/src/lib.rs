@@ -22,7 +22,7 @@ mod live;
 mod rundir;
 
 pub use learner::{auto_learner_threads, machine_cores, run_learner, ActorIntake, LagHistogram, LearnerConfig, LearnerError, LearnerSummary};
-pub use learner::{check_arrival, new_learner_epoch, ChunkRefusal, RefusedChunks, MAX_TIMEOUT_S};
+pub use learner::{check_arrival, new_learner_epoch, ChunkRefusal, RefusedChunks, MAX_TIMEOUT_S, META_CURRICULUM};
 pub use rundir::{RunDir, RunDirError};
 
 /// Redraws `curves.png` of a run from its `scalars.csv`.

@@ -15,13 +15,15 @@ pub struct BenchArgs {
     /// What to benchmark: `sim` (raw MuJoCo vs the training model),
     /// `deploy` (control-loop step time and telemetry latency), `e2e`
     /// (training env-steps/s with 1 and 2 actor processes) or `chaos`
-    /// (training through zenohd while actors and the router are killed) or
-    /// `walk` (issue 13's walk table: recorded deploys on flat, per seed).
+    /// (training through zenohd while actors and the router are killed),
+    /// `walk` (issue 13's walk table: recorded deploys on flat, per seed) or
+    /// `stand` (issue 13's stage (a) on a checkpoint: the training env of
+    /// `--config`, deterministic backbone, episode lengths).
     what: String,
     /// Simulated seconds per measurement (`sim`, `deploy`).
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
-    /// Training config of the `e2e` runs.
+    /// Training config of the `e2e` and `stand` runs.
     #[arg(long, default_value = "configs/train/smoke.toml")]
     config: std::path::PathBuf,
     /// PPO iterations per `e2e` run (the first `--warmup` are not timed).
@@ -39,7 +41,13 @@ pub struct BenchArgs {
     /// The router of the `chaos` run (scripts/setup.sh installs it).
     #[arg(long, default_value = ".deps/zenohd/bin/zenohd")]
     zenohd: std::path::PathBuf,
-    /// Backbone of the `walk` runs (a weights file or PPO checkpoint).
+    /// Envs of the `stand` run (one batched inference per step).
+    #[arg(long, default_value_t = 32)]
+    envs: usize,
+    /// Episodes each env of the `stand` run runs.
+    #[arg(long, default_value_t = 2)]
+    episodes: usize,
+    /// Backbone of the `walk` and `stand` runs (a weights file or PPO checkpoint).
     #[arg(long)]
     weights: Option<std::path::PathBuf>,
     /// Seeds per model of the `walk` runs.
@@ -68,7 +76,8 @@ pub struct BenchArgs {
     /// backbone keep walking with a wall in its rays?
     #[arg(long)]
     layout: Option<std::path::PathBuf>,
-    /// Output directory of the `walk` runs (recordings, table, pictures).
+    /// Output directory of the `walk` runs (recordings, table, pictures;
+    /// the `stand` run writes its table and picture there too).
     #[arg(long, default_value = "runs/walk")]
     out: std::path::PathBuf,
 }
@@ -154,6 +163,23 @@ pub fn run(args: BenchArgs) -> Result<()> {
         print!("{}", crate::bench_walk::format_summary(&summary));
         return Ok(());
     }
+    if args.what == "stand" {
+        let Some(weights) = args.weights.clone() else {
+            anyhow::bail!("lpnav bench stand needs --weights <backbone or checkpoint> (and --config, the training config)");
+        };
+        let opts = crate::bench_stand::StandOptions {
+            config: args.config.clone(),
+            weights,
+            envs: args.envs,
+            episodes_per_env: args.episodes,
+            // Layouts and draws no training env of the config walks.
+            seed: 1_000_003,
+            out: args.out.clone(),
+        };
+        let summary = crate::bench_stand::run_stand(&opts)?;
+        print!("{}", crate::bench_stand::format_summary(&summary));
+        return Ok(());
+    }
     if args.what == "chaos" {
         let scratch = tempfile::tempdir().context("creating a scratch directory")?;
         let opts = crate::bench_chaos::ChaosOptions {
@@ -173,7 +199,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         print!("{}", lpnav_deploy::bench::format_table(&rows));
         return Ok(());
     }
-    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`, `lpnav bench deploy`, `lpnav bench e2e`, `lpnav bench chaos` or `lpnav bench walk`", args.what);
+    anyhow::ensure!(args.what == "sim", "unknown benchmark `{}`; try `lpnav bench sim`, `lpnav bench deploy`, `lpnav bench e2e`, `lpnav bench chaos`, `lpnav bench walk` or `lpnav bench stand`", args.what);
     lpnav_mujoco::enable_timers();
     let cache = scene::default_cache_dir();
     let t = Instant::now();

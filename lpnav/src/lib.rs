@@ -9,6 +9,7 @@ use std::path::PathBuf;
 pub mod bench;
 pub mod bench_chaos;
 pub mod bench_e2e;
+pub mod bench_stand;
 pub mod bench_walk;
 pub mod demo;
 pub mod render;

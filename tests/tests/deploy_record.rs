@@ -190,3 +190,58 @@ fn deploy_refuses_a_sim_model_for_the_real_robot() {
     assert!(stderr.contains("--model") && stderr.contains("--robot unitree"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// Issue 13's stage (a) as `lpnav bench stand` measures it on a checkpoint:
+/// the campaign's training env with the deterministic backbone, each env's
+/// first episodes whatever their length, the checkpoint's curriculum level,
+/// a table whose means are the CSV's.
+#[test]
+fn stand_bench_runs_each_envs_first_episodes_at_the_checkpoints_curriculum() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let weights = lpnav_tests::deploy_backbone().expect("the committed deploy backbone");
+    let out = dir.path().join("stand");
+    let config = lpnav_tests::repo_root().join("configs/train/g1_backbone.toml");
+    let run = Command::new(DRIVER)
+        .args(["bench", "stand", "--config"])
+        .arg(&config)
+        .arg("--weights")
+        .arg(&weights)
+        .args(["--envs", "4", "--episodes", "1", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run lpnav bench stand");
+    let text = format!("{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    println!("{text}");
+    assert!(run.status.success(), "lpnav bench stand failed: {text}");
+    let mut rows = csv::Reader::from_path(out.join("episodes.csv")).expect("episodes.csv");
+    let rows: Vec<std::collections::HashMap<String, String>> = rows.deserialize().map(|r| r.expect("a row")).collect();
+    let mut envs: Vec<u64> = rows.iter().map(|r| r["env"].parse().expect("env index")).collect();
+    envs.sort_unstable();
+    assert_eq!(envs, [0, 1, 2, 3], "one episode of each env");
+    let lengths: Vec<f64> = rows.iter().map(|r| r["length_s"].parse().expect("length")).collect();
+    assert!(lengths.iter().all(|&l| l > 0.0 && l <= 20.0 + 1e-3), "{lengths:?}");
+    for r in &rows {
+        let timed_out = r["end"] == "time_out";
+        let full = r["length_s"].parse::<f64>().expect("length") > 19.99;
+        assert_eq!(timed_out, full, "only a full 20 s episode times out: {r:?}");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("json");
+    let table = summary["rows"].as_array().expect("rows");
+    let counted: u64 = table.iter().map(|r| r["episodes"].as_u64().unwrap_or(0)).sum();
+    assert_eq!(counted, 4);
+    for family_row in table {
+        let family = family_row["family"].as_str().expect("family");
+        let of_family: Vec<f64> =
+            rows.iter().filter(|r| r["family"] == family).map(|r| r["length_s"].parse().expect("length")).collect();
+        let mean = of_family.iter().sum::<f64>() / of_family.len() as f64;
+        assert!((family_row["mean_length_s"].as_f64().unwrap_or(f64::NAN) - mean).abs() < 1e-3, "{family}: {family_row}");
+    }
+    // The level the checkpoint's learner had reached, not level 0.
+    let file = lpnav_model::TensorFile::read(&weights).expect("checkpoint");
+    if let Some(json) = file.meta(lpnav_learner::META_CURRICULUM) {
+        let saved: serde_json::Value = serde_json::from_str(json).expect("curriculum json");
+        assert_eq!(summary["curriculum_level"], saved["level"], "{json}");
+    }
+    assert!(std::fs::read(out.join("lengths.png")).expect("lengths.png").starts_with(b"\x89PNG"));
+}

@@ -73,6 +73,9 @@ impl Robot for Faults {
         self.safe_stops.fetch_add(1, Ordering::SeqCst);
         self.inner.safe_stop(damping_kd)
     }
+    fn needs_stand_up(&self) -> bool {
+        self.inner.needs_stand_up()
+    }
 }
 
 fn runtime(inject: Inject) -> (Runtime<Faults>, Arc<AtomicU64>) {

@@ -102,6 +102,13 @@ pub struct CircularCommandConfig {
     pub speed_min_mps: f32,
     /// Highest commanded speed, m/s, before the curriculum's cap applies.
     pub speed_max_mps: f32,
+    /// Share of samples that command standing: speed 0 on the robot's
+    /// current heading, held until the resample period ends (the goal
+    /// point is never reached while standing). 0: the paper's command,
+    /// which never stands; a deploy stands whenever it has no goal or has
+    /// reached it (mjlab's G1 velocity task commands standing to a share of
+    /// its envs likewise).
+    pub standing_share: f32,
 }
 
 impl Default for CircularCommandConfig {
@@ -114,6 +121,7 @@ impl Default for CircularCommandConfig {
             resample_period_s: 10.0,
             speed_min_mps: 0.3,
             speed_max_mps: 3.0,
+            standing_share: 0.0,
         }
     }
 }
@@ -126,6 +134,8 @@ impl CircularCommandConfig {
         check::positive(&format!("{prefix}.radius_m"), self.radius_m)?;
         check::non_negative(&format!("{prefix}.reach_radius_m"), self.reach_radius_m)?;
         check::non_negative(&format!("{prefix}.resample_period_s"), self.resample_period_s)?;
+        check::non_negative(&format!("{prefix}.standing_share"), self.standing_share)?;
+        check::at_most(&format!("{prefix}.standing_share"), self.standing_share, 1.0, "a share, at most 1")?;
         speed_range(prefix, self.speed_min_mps, self.speed_max_mps)
     }
 }
@@ -190,12 +200,15 @@ impl CircularCommand {
     }
 
     fn resample(&mut self, pose: Pose2, rng: &mut NavRng) {
+        // No draw when the share is 0: the paper's command stream as before.
+        let standing = self.cfg.standing_share > 0.0 && rng.random_bool(self.cfg.standing_share as f64);
         let half = self.cfg.theta_max_deg.to_radians();
-        let offset = if half > 0.0 { rng.random_range(-half..=half) } else { 0.0 };
+        let offset = if half > 0.0 && !standing { rng.random_range(-half..=half) } else { 0.0 };
         self.target_heading = wrap_pi(pose.yaw + offset);
         let (s, c) = self.target_heading.sin_cos();
         self.goal = [pose.x + self.cfg.radius_m * c, pose.y + self.cfg.radius_m * s];
-        self.speed = sample_speed(rng, self.cfg.speed_min_mps, self.cfg.speed_max_mps, self.speed_cap);
+        self.speed =
+            if standing { 0.0 } else { sample_speed(rng, self.cfg.speed_min_mps, self.cfg.speed_max_mps, self.speed_cap) };
         self.since_sample_s = 0.0;
         self.samples += 1;
     }
@@ -546,6 +559,36 @@ mod tests {
             max_abs = max_abs.max(c.dpsi.abs());
         }
         assert!(max_abs > 1.5, "the spread is used: {max_abs}");
+    }
+
+    #[test]
+    fn a_standing_sample_holds_speed_0_on_the_current_heading_until_the_period_ends() {
+        let cfg = CircularCommandConfig { standing_share: 0.25, ..CircularCommandConfig::default() };
+        let mut rng = seeded_rng(8);
+        let pose = Pose2 { x: 0.5, y: 1.0, yaw: -1.0 };
+        let mut standing = 0;
+        for _ in 0..400 {
+            let mut cmd = CircularCommand::new(cfg.clone()).unwrap();
+            cmd.reset(&mut rng, pose);
+            let c = cmd.update(pose, 0.02, &mut rng);
+            if c.speed == 0.0 {
+                standing += 1;
+                assert!(c.dpsi.abs() < 1e-6, "standing faces where the robot faces: {}", c.dpsi);
+                // Standing still never reaches or passes the goal point: the
+                // command holds for the period, then re-samples.
+                for _ in 0..(9.9 / 0.1) as usize {
+                    assert_eq!(cmd.update(pose, 0.1, &mut rng).speed, 0.0);
+                }
+                assert_eq!(cmd.samples(), 1);
+                cmd.update(pose, 0.2, &mut rng);
+                assert_eq!(cmd.samples(), 2, "re-sampled after the period");
+            } else {
+                assert!((0.3..=3.0).contains(&c.speed), "{}", c.speed);
+            }
+        }
+        assert!((60..=140).contains(&standing), "about a quarter of 400 samples stand: {standing}");
+        let bad = CircularCommandConfig { standing_share: 1.5, ..CircularCommandConfig::default() };
+        assert!(bad.validate("command.circular").unwrap_err().to_string().contains("standing_share"));
     }
 
     #[test]

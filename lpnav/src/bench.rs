@@ -82,6 +82,17 @@ pub struct BenchArgs {
     out: std::path::PathBuf,
 }
 
+/// A markdown table: the header row, its rule, one line per row.
+pub fn markdown_table(header: &[&str], rows: impl IntoIterator<Item = Vec<String>>) -> String {
+    let line = |cells: &[String]| format!("| {} |\n", cells.join(" | "));
+    let mut out = line(&header.iter().map(|h| h.to_string()).collect::<Vec<_>>());
+    out.push_str(&format!("|{}\n", "---|".repeat(header.len())));
+    for row in rows {
+        out.push_str(&line(&row));
+    }
+    out
+}
+
 struct Row {
     name: String,
     steps_per_s: f64,

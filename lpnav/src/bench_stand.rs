@@ -206,21 +206,22 @@ pub fn format_summary(s: &StandSummary) -> String {
         s.curriculum_v_max_mps,
         s.options.envs
     );
-    out.push_str(&format!("| family | episodes | mean length s (of {:.0}) | falls | hard collisions | time-outs | goals reached |\n", s.episode_s));
-    out.push_str("|---|---|---|---|---|---|---|\n");
-    for r in &s.rows {
-        out.push_str(&format!(
-            "| {} | {} | {:.1} | {} ({:.0}%) | {} | {} | {} |\n",
-            r.family,
-            r.episodes,
-            r.mean_length_s,
-            r.falls,
-            100.0 * r.falls as f32 / r.episodes.max(1) as f32,
-            r.hard_collisions,
-            r.time_outs,
-            r.goals_reached
-        ));
-    }
+    let length = format!("mean length s (of {:.0})", s.episode_s);
+    let header = ["family", "episodes", length.as_str(), "falls", "hard collisions", "time-outs", "goals reached"];
+    out.push_str(&crate::bench::markdown_table(
+        &header,
+        s.rows.iter().map(|r| {
+            vec![
+                r.family.clone(),
+                r.episodes.to_string(),
+                format!("{:.1}", r.mean_length_s),
+                format!("{} ({:.0}%)", r.falls, 100.0 * r.falls as f32 / r.episodes.max(1) as f32),
+                r.hard_collisions.to_string(),
+                r.time_outs.to_string(),
+                r.goals_reached.to_string(),
+            ]
+        }),
+    ));
     out.push_str(&format!("\nwritten: {}/episodes.csv, summary.json, lengths.png\n", s.options.out.display()));
     out
 }

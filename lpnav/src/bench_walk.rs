@@ -351,22 +351,23 @@ pub fn format_summary(summary: &WalkSummary) -> String {
         o.min_height_m,
         o.min_speed_mps
     );
-    s.push_str("| model | seed | min base height m | speed toward goal m/s | distance m | left to goal m | final mode | recorded | walks |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
-    for r in &summary.rows {
-        s.push_str(&format!(
-            "| {} | {} | {:.3} | {:.3} | {:.2} | {:.2} | {} | {:.1}% | {} |\n",
-            r.model,
-            r.seed,
-            r.min_base_height_m,
-            r.speed_toward_goal_mps,
-            r.distance_m,
-            r.final_distance_to_goal_m,
-            r.final_mode,
-            100.0 * r.coverage,
-            if r.walks { "yes" } else { "no" }
-        ));
-    }
+    let header = ["model", "seed", "min base height m", "speed toward goal m/s", "distance m", "left to goal m", "final mode", "recorded", "walks"];
+    s.push_str(&crate::bench::markdown_table(
+        &header,
+        summary.rows.iter().map(|r| {
+            vec![
+                r.model.clone(),
+                r.seed.to_string(),
+                format!("{:.3}", r.min_base_height_m),
+                format!("{:.3}", r.speed_toward_goal_mps),
+                format!("{:.2}", r.distance_m),
+                format!("{:.2}", r.final_distance_to_goal_m),
+                r.final_mode.clone(),
+                format!("{:.1}%", 100.0 * r.coverage),
+                (if r.walks { "yes" } else { "no" }).to_string(),
+            ]
+        }),
+    ));
     s.push('\n');
     for (model, ok, n) in &summary.passed {
         let speeds: Vec<f32> = summary.rows.iter().filter(|r| &r.model == model).map(|r| r.speed_toward_goal_mps).collect();

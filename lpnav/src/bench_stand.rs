@@ -72,8 +72,9 @@ pub struct StandSummary {
     pub rows: Vec<StandRow>,
 }
 
+/// The family as configs and layout files spell it (`open_wall`).
 fn family_name(f: LayoutFamily) -> String {
-    format!("{f:?}").to_lowercase()
+    serde_json::to_value(f).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_else(|| format!("{f:?}"))
 }
 
 fn end_name(e: EpisodeEnd) -> &'static str {
